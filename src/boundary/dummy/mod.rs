@@ -1,0 +1,1 @@
+//! Dummy-particle placement for the corrected wall model (precomputation only).

@@ -1,0 +1,3 @@
+//! Wall-weight models and the dummy-particle precomputation.
+
+pub mod dummy;

@@ -1,0 +1,1 @@
+//! MPS weight function and lattice constants.

@@ -1,0 +1,1 @@
+//! Cell-linked neighbour search.
