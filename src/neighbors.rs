@@ -1,1 +1,176 @@
-//! Cell-linked neighbour search.
+//! Cell-linked neighbour search: particles are counting-sorted into cells of the search
+//! radius, each particle scans the `3^D` surrounding cells, and the result is a list of
+//! neighbour candidates per particle in compressed rows (CSR). Built in parallel with rayon.
+//!
+//! The list is built with a radius `re + skin` at one set of positions and reused at
+//! positions that moved less than `skin / 2`; users recompute distances themselves.
+
+use crate::geometry::Vector;
+use rayon::prelude::*;
+
+/// Neighbour candidates of every particle, as compressed rows.
+#[derive(Clone, Debug, Default)]
+pub struct NeighborList {
+    /// Row `i` is `index[start[i]..start[i + 1]]`.
+    pub start: Vec<usize>,
+    /// Neighbour indices (never `i` itself), sorted ascending within a row.
+    pub index: Vec<u32>,
+    cell_of: Vec<usize>,
+    cell_start: Vec<usize>,
+    sorted: Vec<u32>,
+    counts: Vec<usize>,
+}
+
+impl NeighborList {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Neighbours of particle `i`.
+    #[inline]
+    pub fn of(&self, i: usize) -> &[u32] {
+        &self.index[self.start[i]..self.start[i + 1]]
+    }
+
+    /// Total number of stored pairs (each pair twice).
+    pub fn pairs(&self) -> usize {
+        self.index.len()
+    }
+
+    /// Rebuild for `pos` with search radius `radius`.
+    pub fn build<const D: usize>(&mut self, pos: &[Vector<D>], radius: f64) {
+        let n = pos.len();
+        self.start.clear();
+        self.index.clear();
+        if n == 0 {
+            self.start.push(0);
+            return;
+        }
+        let mut lo = pos[0];
+        let mut hi = pos[0];
+        for x in pos {
+            for c in 0..D {
+                lo[c] = lo[c].min(x[c]);
+                hi[c] = hi[c].max(x[c]);
+            }
+        }
+        let inv = 1.0 / radius;
+        let mut dims = [1usize; D];
+        for c in 0..D {
+            dims[c] = ((hi[c] - lo[c]) * inv).floor() as usize + 1;
+        }
+        let cell_coord = |x: &Vector<D>| -> [usize; D] {
+            let mut k = [0usize; D];
+            for c in 0..D {
+                k[c] = (((x[c] - lo[c]) * inv) as usize).min(dims[c] - 1);
+            }
+            k
+        };
+        let linear = |k: &[usize; D]| -> usize {
+            let mut id = 0;
+            for c in (0..D).rev() {
+                id = id * dims[c] + k[c];
+            }
+            id
+        };
+        let ncells: usize = dims.iter().product();
+        self.cell_of.clear();
+        self.cell_of.extend(pos.iter().map(|x| linear(&cell_coord(x))));
+        self.cell_start.clear();
+        self.cell_start.resize(ncells + 1, 0);
+        for &c in &self.cell_of {
+            self.cell_start[c + 1] += 1;
+        }
+        for c in 0..ncells {
+            self.cell_start[c + 1] += self.cell_start[c];
+        }
+        self.sorted.clear();
+        self.sorted.resize(n, 0);
+        {
+            let mut fill = self.cell_start.clone();
+            for (i, &c) in self.cell_of.iter().enumerate() {
+                self.sorted[fill[c]] = i as u32;
+                fill[c] += 1;
+            }
+        }
+        let r2 = radius * radius;
+        let cell_start = &self.cell_start;
+        let sorted = &self.sorted;
+        let visit = |i: usize, f: &mut dyn FnMut(u32)| {
+            let xi = &pos[i];
+            let k = cell_coord(xi);
+            let mut lo_k = [0usize; D];
+            let mut span = [0usize; D];
+            for c in 0..D {
+                lo_k[c] = k[c].saturating_sub(1);
+                span[c] = (k[c] + 1).min(dims[c] - 1) - lo_k[c] + 1;
+            }
+            let total: usize = span.iter().product();
+            for t in 0..total {
+                let mut rest = t;
+                let mut kk = [0usize; D];
+                for c in 0..D {
+                    kk[c] = lo_k[c] + rest % span[c];
+                    rest /= span[c];
+                }
+                let cell = linear(&kk);
+                for &j in &sorted[cell_start[cell]..cell_start[cell + 1]] {
+                    if j as usize != i && (pos[j as usize] - xi).norm_squared() < r2 {
+                        f(j);
+                    }
+                }
+            }
+        };
+        self.counts.clear();
+        self.counts.resize(n, 0);
+        self.counts.par_iter_mut().enumerate().for_each(|(i, cnt)| {
+            let mut c = 0;
+            visit(i, &mut |_| c += 1);
+            *cnt = c;
+        });
+        self.start.resize(n + 1, 0);
+        self.start[0] = 0;
+        for i in 0..n {
+            self.start[i + 1] = self.start[i] + self.counts[i];
+        }
+        self.index.resize(self.start[n], 0);
+        let mut rows: Vec<&mut [u32]> = Vec::with_capacity(n);
+        let mut rest: &mut [u32] = &mut self.index;
+        for i in 0..n {
+            let (head, tail) = rest.split_at_mut(self.counts[i]);
+            rows.push(head);
+            rest = tail;
+        }
+        rows.into_par_iter().enumerate().for_each(|(i, row)| {
+            let mut k = 0;
+            visit(i, &mut |j| {
+                row[k] = j;
+                k += 1;
+            });
+            row.sort_unstable();
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    #[test]
+    fn matches_brute_force() {
+        let mut rng = SplitMix64::new(7);
+        let pos: Vec<Vector<3>> = (0..500)
+            .map(|_| Vector::<3>::new(rng.next_f64(), rng.next_f64(), rng.next_f64() * 0.3))
+            .collect();
+        let mut nl = NeighborList::new();
+        nl.build(&pos, 0.15);
+        for i in 0..pos.len() {
+            let brute: Vec<u32> = (0..pos.len())
+                .filter(|&j| j != i && (pos[j] - pos[i]).norm() < 0.15)
+                .map(|j| j as u32)
+                .collect();
+            assert_eq!(nl.of(i), &brute[..], "particle {i}");
+        }
+    }
+}
