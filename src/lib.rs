@@ -12,3 +12,8 @@ pub mod kernel;
 pub mod neighbors;
 pub mod rng;
 pub mod linsolve;
+pub mod mps;
+pub mod scene;
+pub mod io;
+pub mod run;
+pub mod analysis;

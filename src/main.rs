@@ -1,1 +1,139 @@
-fn main() {}
+//! The `imps` command line: a thin `clap` front end over the library.
+
+use clap::{Parser, Subcommand};
+use imps::run::{run_case, RunOptions};
+use imps::scene::Scene;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "imps", version, about = "MPS fluid solver with implicitly defined walls")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// `KEY=VALUE` of `--set`.
+fn parse_set(s: &str) -> Result<(String, String), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}` is not KEY=VALUE"))?;
+    if k.trim().is_empty() {
+        return Err(format!("`{s}` has an empty key"));
+    }
+    Ok((k.trim().to_string(), v.trim().to_string()))
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a case file.
+    Run {
+        /// The case file (TOML).
+        case: PathBuf,
+        /// Number of steps (default: the case's `numerics.steps`).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
+        /// Override a case-file value by its dotted key, e.g. `--set wall.model=flat`.
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
+        set: Vec<(String, String)>,
+        /// Write `final.csv`, `summary.json` and `case.toml` into DIR.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Add a column `p_avg`: each particle's pressure averaged over the last K steps.
+        #[arg(long, value_name = "K", default_value_t = 0)]
+        average_last: usize,
+        /// No progress bar and no start banner.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Validate a case file without running it.
+    Check {
+        case: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
+        set: Vec<(String, String)>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run {
+            case,
+            steps,
+            set,
+            out,
+            average_last,
+            quiet,
+        } => {
+            let scene = match Scene::load(&case, &set) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            if !quiet {
+                let effects: Vec<String> = scene.case.effects.iter().map(|e| format!("{e:?}").to_lowercase()).collect();
+                eprintln!(
+                    "imps: case `{}` ({}D), wall model `{}`, effects: {}",
+                    scene.name,
+                    scene.case.dimension,
+                    scene.case.wall.model.name(),
+                    if effects.is_empty() { "none".into() } else { effects.join(", ") }
+                );
+            }
+            let opts = RunOptions {
+                steps: steps.map(|s| s as usize),
+                average_last,
+                out,
+                progress: !quiet,
+            };
+            match run_case(&scene, &opts) {
+                Ok(summary) => {
+                    if !quiet {
+                        eprintln!(
+                            "imps: {} particles, {} steps in {:.2} s ({:.3} us/particle-step), PPE {:.1} it/step, max |v| {:.4} m/s, median |v| {:.4} m/s, escaped {}, non-finite {}",
+                            summary.particles,
+                            summary.steps,
+                            summary.wall_seconds,
+                            summary.us_per_particle_step,
+                            summary.ppe_iterations_mean,
+                            summary.max_speed,
+                            summary.median_speed,
+                            summary.escaped,
+                            summary.non_finite
+                        );
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Check { case, set } => {
+            let scene = match Scene::load(&case, &set) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let built = match scene.case.dimension {
+                2 => scene.build::<2>().map(|s| s.particles.len()),
+                _ => scene.build::<3>().map(|s| s.particles.len()),
+            };
+            match built {
+                Ok(n) => {
+                    println!("{}: ok ({}D, {} fluid particles)", scene.origin, scene.case.dimension, n);
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+    }
+}

@@ -174,3 +174,118 @@ mod tests {
         }
     }
 }
+
+/// A static point set hashed into cubic cells, for radius queries from arbitrary points
+/// (dummy particles queried from grid nodes in the `C_m` precomputation).
+#[derive(Clone, Debug)]
+pub struct PointGrid<const D: usize> {
+    lo: Vector<D>,
+    inv: f64,
+    dims: [usize; D],
+    cell_start: Vec<usize>,
+    points: Vec<Vector<D>>,
+}
+
+impl<const D: usize> PointGrid<D> {
+    /// Hash `points` into cells of size `cell`.
+    pub fn new(points: &[Vector<D>], cell: f64) -> Self {
+        let mut lo = Vector::<D>::repeat(0.0);
+        let mut hi = Vector::<D>::repeat(0.0);
+        if let Some(first) = points.first() {
+            lo = *first;
+            hi = *first;
+        }
+        for x in points {
+            for c in 0..D {
+                lo[c] = lo[c].min(x[c]);
+                hi[c] = hi[c].max(x[c]);
+            }
+        }
+        let inv = 1.0 / cell;
+        let mut dims = [1usize; D];
+        for c in 0..D {
+            dims[c] = ((hi[c] - lo[c]) * inv).floor() as usize + 1;
+        }
+        let mut grid = Self {
+            lo,
+            inv,
+            dims,
+            cell_start: Vec::new(),
+            points: Vec::new(),
+        };
+        let ncells: usize = dims.iter().product();
+        let ids: Vec<usize> = points.iter().map(|x| grid.cell_id(x)).collect();
+        let mut start = vec![0usize; ncells + 1];
+        for &c in &ids {
+            start[c + 1] += 1;
+        }
+        for c in 0..ncells {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut sorted = vec![Vector::<D>::zeros(); points.len()];
+        for (x, &c) in points.iter().zip(&ids) {
+            sorted[fill[c]] = *x;
+            fill[c] += 1;
+        }
+        grid.cell_start = start;
+        grid.points = sorted;
+        grid
+    }
+
+    fn coord(&self, x: &Vector<D>) -> [i64; D] {
+        let mut k = [0i64; D];
+        for c in 0..D {
+            k[c] = ((x[c] - self.lo[c]) * self.inv).floor() as i64;
+        }
+        k
+    }
+
+    fn cell_id(&self, x: &Vector<D>) -> usize {
+        let k = self.coord(x);
+        let mut id = 0;
+        for c in (0..D).rev() {
+            id = id * self.dims[c] + (k[c].clamp(0, self.dims[c] as i64 - 1) as usize);
+        }
+        id
+    }
+
+    /// Call `f` with every stored point within `radius` of `x`.
+    pub fn for_each_within(&self, x: &Vector<D>, radius: f64, mut f: impl FnMut(&Vector<D>)) {
+        if self.points.is_empty() {
+            return;
+        }
+        let reach = (radius * self.inv).ceil() as i64;
+        let k = self.coord(x);
+        let mut lo_k = [0usize; D];
+        let mut span = [0usize; D];
+        for c in 0..D {
+            let a = (k[c] - reach).max(0);
+            let b = (k[c] + reach).min(self.dims[c] as i64 - 1);
+            if b < a {
+                return;
+            }
+            lo_k[c] = a as usize;
+            span[c] = (b - a + 1) as usize;
+        }
+        let total: usize = span.iter().product();
+        let r2 = radius * radius;
+        for t in 0..total {
+            let mut rest = t;
+            let mut id = 0;
+            let mut kk = [0usize; D];
+            for c in 0..D {
+                kk[c] = lo_k[c] + rest % span[c];
+                rest /= span[c];
+            }
+            for c in (0..D).rev() {
+                id = id * self.dims[c] + kk[c];
+            }
+            for p in &self.points[self.cell_start[id]..self.cell_start[id + 1]] {
+                if (p - x).norm_squared() < r2 {
+                    f(p);
+                }
+            }
+        }
+    }
+}

@@ -4,3 +4,9 @@ pub mod dummy;
 pub mod flat_wall;
 
 pub use flat_wall::{FlatWallTable, FlatWallValues};
+pub mod corrected;
+
+pub use corrected::{CorrectionBand, CorrectionGrid};
+pub mod precompute;
+
+pub use precompute::{precompute, PrecomputeSettings, Precomputed};

@@ -1,0 +1,102 @@
+//! Hydrostatic checks of the paper's test (Kanetsuki & Nakata, Figures 2 and 3): pressure
+//! against `rho g (y_s - y)` on fluid particles near the wall, and the near-wall
+//! nearest-neighbour spacing (particle clustering).
+
+use crate::geometry::ImplicitField;
+use crate::mps::Simulation;
+use crate::neighbors::NeighborList;
+use serde::Serialize;
+
+/// Figures of a hydrostatic state.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct HydrostaticReport {
+    /// Free-surface height `y_s` fitted to the bulk: mean of `y + p_avg / (rho g)` over
+    /// particles farther than `re` from the wall and deeper than `2 re`.
+    pub surface_height: f64,
+    /// Tank depth `H = y_s - y_bottom` (`y_bottom`: lowest wall point under the fluid).
+    pub depth: f64,
+    /// Particles within `re` of the wall and deeper than `re` below `y_s`.
+    pub near_wall: usize,
+    /// RMS of `p - rho g (y_s - y)` over them, as a fraction of `rho g H`
+    /// (instantaneous pressure of the last step).
+    pub rms_instantaneous: f64,
+    /// The same with the time-averaged pressure (when available).
+    pub rms_averaged: f64,
+    /// Mean signed error (bias) of the averaged pressure, fraction of `rho g H`.
+    pub bias_averaged: f64,
+    /// RMS error of the averaged pressure in the bulk (particles used for `y_s`).
+    pub rms_bulk: f64,
+    /// Near-wall particles whose nearest neighbour is closer than `0.8 l`.
+    pub close_count: usize,
+    pub close_fraction: f64,
+    /// Mean nearest-neighbour distance of near-wall particles, in `l`.
+    pub mean_nn_near_wall: f64,
+}
+
+/// Indices of near-wall particles and the report for a simulation at rest, using the
+/// averaged pressure `p_avg` when given (else the last step's pressure).
+pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
+    sim: &Simulation<D, F>,
+    p_avg: Option<&[f64]>,
+) -> (HydrostaticReport, Vec<usize>) {
+    let s = sim.settings();
+    let (l, re, rho) = (s.spacing, s.re, s.density);
+    let g = s.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let up = D - 1;
+    let parts = sim.particles();
+    let n = parts.len();
+    let p_inst = &parts.pressure;
+    let p_av = p_avg.unwrap_or(p_inst);
+    let dist: Vec<f64> = sim.wall_samples().iter().map(|w| w.distance).collect();
+    let y: Vec<f64> = parts.position.iter().map(|x| x[up]).collect();
+    let mut ys = y.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let mut bulk = Vec::new();
+    for _ in 0..3 {
+        bulk = (0..n).filter(|&i| dist[i] > re && y[i] < ys - 2.0 * re).collect();
+        if bulk.is_empty() {
+            break;
+        }
+        ys = bulk.iter().map(|&i| y[i] + p_av[i] / (rho * g)).sum::<f64>() / bulk.len() as f64;
+    }
+    let y_bottom = (0..n)
+        .map(|i| y[i] - dist[i].clamp(0.0, re))
+        .fold(f64::INFINITY, f64::min);
+    let depth = ys - y_bottom;
+    let scale = rho * g * depth;
+    let near: Vec<usize> = (0..n).filter(|&i| dist[i] < re && y[i] < ys - re).collect();
+    let rms = |p: &[f64], set: &[usize]| -> f64 {
+        if set.is_empty() {
+            return 0.0;
+        }
+        let s2: f64 = set.iter().map(|&i| (p[i] - rho * g * (ys - y[i])).powi(2)).sum();
+        (s2 / set.len() as f64).sqrt() / scale
+    };
+    let bias = if near.is_empty() {
+        0.0
+    } else {
+        near.iter().map(|&i| p_av[i] - rho * g * (ys - y[i])).sum::<f64>() / near.len() as f64 / scale
+    };
+    let mut nl = NeighborList::new();
+    nl.build(&parts.position, 2.0 * l);
+    let nn = |i: usize| -> f64 {
+        nl.of(i)
+            .iter()
+            .map(|&j| (parts.position[j as usize] - parts.position[i]).norm())
+            .fold(2.0 * l, f64::min)
+    };
+    let nns: Vec<f64> = near.iter().map(|&i| nn(i)).collect();
+    let close_count = nns.iter().filter(|&&d| d < 0.8 * l).count();
+    let report = HydrostaticReport {
+        surface_height: ys,
+        depth,
+        near_wall: near.len(),
+        rms_instantaneous: rms(p_inst, &near),
+        rms_averaged: rms(p_av, &near),
+        bias_averaged: bias,
+        rms_bulk: rms(p_av, &bulk),
+        close_count,
+        close_fraction: if near.is_empty() { 0.0 } else { close_count as f64 / near.len() as f64 },
+        mean_nn_near_wall: if nns.is_empty() { 0.0 } else { nns.iter().sum::<f64>() / nns.len() as f64 / l },
+    };
+    (report, near)
+}

@@ -1,0 +1,62 @@
+//! The corrected model's precomputation, end to end: dummy particles on and behind the
+//! wall (Kanetsuki & Nakata, Sec. 3), then the `C_m` grid (Sec. 2.2).
+
+use super::corrected::{CorrectionBand, CorrectionGrid};
+use super::dummy::{place_dummies, Arrangement, DummySettings};
+use super::flat_wall::FlatWallTable;
+use crate::geometry::{Aabb, ImplicitField, Vector};
+use std::time::Instant;
+
+/// What the precomputation needs besides the wall.
+#[derive(Clone, Debug)]
+pub struct PrecomputeSettings {
+    pub arrangement: Arrangement,
+    /// Background grid spacing [m].
+    pub grid_spacing: f64,
+    /// Band of direct `C_m` evaluation [m].
+    pub band: CorrectionBand,
+    pub dummy: DummySettings,
+}
+
+/// A finished precomputation.
+pub struct Precomputed<const D: usize> {
+    pub grid: CorrectionGrid<D>,
+    pub dummy_count: usize,
+    /// Seconds spent placing dummies and filling the grid.
+    pub dummy_seconds: f64,
+    pub grid_seconds: f64,
+}
+
+/// Place dummies within `region` (the fluid domain's box) and compute `C_m` there.
+pub fn precompute<const D: usize, F, G>(
+    wall: &F,
+    distance: G,
+    table: &FlatWallTable,
+    region: &Aabb<D>,
+    settings: &PrecomputeSettings,
+) -> Precomputed<D>
+where
+    F: ImplicitField<D>,
+    G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
+{
+    let t0 = Instant::now();
+    let reach = settings.dummy.thickness + table.re();
+    let dummies = place_dummies(wall, &region.inflated(reach), &settings.dummy, settings.arrangement);
+    let all: Vec<Vector<D>> = dummies.all().copied().collect();
+    let t1 = Instant::now();
+    let grid = CorrectionGrid::build(
+        wall,
+        distance,
+        table,
+        &all,
+        &region.inflated(settings.grid_spacing),
+        settings.grid_spacing,
+        settings.band,
+    );
+    Precomputed {
+        grid,
+        dummy_count: all.len(),
+        dummy_seconds: (t1 - t0).as_secs_f64(),
+        grid_seconds: t1.elapsed().as_secs_f64(),
+    }
+}

@@ -1,0 +1,12 @@
+//! The MPS solver: particle state, settings, and the semi-implicit step.
+
+pub mod settings;
+pub mod simulation;
+pub mod timers;
+pub mod wall_terms;
+
+pub use settings::{
+    DistanceEstimate, Effects, Settings, WallGradient, WallLaplacian, WallModelKind,
+};
+pub use simulation::{Particles, Simulation, StepError, StepStats};
+pub use timers::PhaseTimers;

@@ -1,0 +1,619 @@
+//! The semi-implicit MPS step with implicitly defined walls (Kanetsuki & Nakata, Sec. 2.1;
+//! restated in the project's SPEC):
+//! 1. explicit part: `v* = v + dt (<nu lap v>_i + g)`, `x* = x + dt v*`, collision model;
+//! 2. number density `n*_i = sum_j w(r*_ij) + n*_iw` with the wall model;
+//! 3. free surface `n*_i < beta n0` means `p_i = 0`;
+//! 4. PPE `<lap p>_if + <lap p>_iw = -(rho/dt^2)(n* - n0)/n0 + p/(dt c_s)^2`;
+//! 5. pressure gradient with the minimum pressure `phat_i` plus the wall part;
+//! 6. correction `v += dt a`, `x += dt^2 a`.
+
+use super::settings::{Settings, WallGradient, WallLaplacian, WallModelKind};
+use super::timers::PhaseTimers;
+use super::wall_terms::{self, WallSample};
+use crate::boundary::{CorrectionGrid, FlatWallTable};
+use crate::geometry::{ImplicitField, Vector};
+use crate::kernel::{lattice_constants, weight, LatticeConstants};
+use crate::linsolve::{CsrMatrix, PpeSolver, SolveError};
+use crate::neighbors::NeighborList;
+use rayon::prelude::*;
+
+/// Statistics of one step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepStats {
+    pub step: usize,
+    pub time: f64,
+    pub ppe_iterations: usize,
+    pub ppe_residual: f64,
+    pub ppe_converged: bool,
+    pub ppe_unknowns: usize,
+    pub max_speed: f64,
+    pub surface_particles: usize,
+}
+
+/// A failed step (the state is left as it was before the failing phase).
+#[derive(Debug, thiserror::Error)]
+pub enum StepError {
+    #[error("pressure solve failed at step {step}: {source}")]
+    Pressure { step: usize, source: SolveError },
+}
+
+/// Particle state, structure of arrays.
+#[derive(Clone, Debug, Default)]
+pub struct Particles<const D: usize> {
+    pub position: Vec<Vector<D>>,
+    pub velocity: Vec<Vector<D>>,
+    pub pressure: Vec<f64>,
+    /// Particle number density `n*` of the last step.
+    pub number_density: Vec<f64>,
+    /// Free-surface flag of the last step.
+    pub surface: Vec<bool>,
+}
+
+impl<const D: usize> Particles<D> {
+    /// Particles at rest at `positions`.
+    pub fn at_rest(positions: Vec<Vector<D>>) -> Self {
+        let n = positions.len();
+        Self {
+            position: positions,
+            velocity: vec![Vector::<D>::zeros(); n],
+            pressure: vec![0.0; n],
+            number_density: vec![0.0; n],
+            surface: vec![false; n],
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+}
+
+/// A running simulation: settings, wall, wall-weight model and particle state.
+pub struct Simulation<const D: usize, F: ImplicitField<D>> {
+    settings: Settings<D>,
+    wall: F,
+    constants: LatticeConstants,
+    table: FlatWallTable,
+    correction: Option<CorrectionGrid<D>>,
+    particles: Particles<D>,
+    wall_samples: Vec<WallSample<D>>,
+    neighbors: NeighborList,
+    neighbor_reference: Vec<Vector<D>>,
+    skin: f64,
+    matrix: CsrMatrix,
+    rhs: Vec<f64>,
+    unknowns: Vec<f64>,
+    row_of: Vec<usize>,
+    solver: PpeSolver,
+    scratch: Vec<Vector<D>>,
+    min_pressure: Vec<f64>,
+    step: usize,
+    time: f64,
+    timers: PhaseTimers,
+    last: StepStats,
+}
+
+const NO_ROW: usize = usize::MAX;
+
+impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
+    /// A simulation of `particles` in `wall`. `correction` is the precomputed `C_m` grid
+    /// (required by the corrected model, ignored by the flat one).
+    pub fn new(
+        settings: Settings<D>,
+        wall: F,
+        correction: Option<CorrectionGrid<D>>,
+        particles: Particles<D>,
+    ) -> Self {
+        let l = settings.spacing;
+        let constants = lattice_constants::<D>(l, settings.re);
+        let table = FlatWallTable::new::<D>(l, settings.re, settings.table_min_distance * l);
+        let correction = match settings.wall_model {
+            WallModelKind::Flat => None,
+            WallModelKind::Corrected => correction,
+        };
+        let n = particles.len();
+        let mut sim = Self {
+            skin: 0.4 * l,
+            settings,
+            wall,
+            constants,
+            table,
+            correction,
+            particles,
+            wall_samples: vec![WallSample::far(); n],
+            neighbors: NeighborList::new(),
+            neighbor_reference: Vec::new(),
+            matrix: CsrMatrix::new(0),
+            rhs: Vec::new(),
+            unknowns: Vec::new(),
+            row_of: vec![NO_ROW; n],
+            solver: PpeSolver::new(),
+            scratch: vec![Vector::<D>::zeros(); n],
+            min_pressure: vec![0.0; n],
+            step: 0,
+            time: 0.0,
+            timers: PhaseTimers::default(),
+            last: StepStats::default(),
+        };
+        sim.ensure_neighbors();
+        sim.update_wall_samples();
+        sim.update_number_density();
+        sim
+    }
+
+    pub fn settings(&self) -> &Settings<D> {
+        &self.settings
+    }
+    pub fn constants(&self) -> LatticeConstants {
+        self.constants
+    }
+    pub fn table(&self) -> &FlatWallTable {
+        &self.table
+    }
+    pub fn correction(&self) -> Option<&CorrectionGrid<D>> {
+        self.correction.as_ref()
+    }
+    pub fn particles(&self) -> &Particles<D> {
+        &self.particles
+    }
+    pub fn wall(&self) -> &F {
+        &self.wall
+    }
+    pub fn wall_samples(&self) -> &[WallSample<D>] {
+        &self.wall_samples
+    }
+    pub fn step_count(&self) -> usize {
+        self.step
+    }
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    pub fn timers(&self) -> &PhaseTimers {
+        &self.timers
+    }
+    pub fn timers_mut(&mut self) -> &mut PhaseTimers {
+        &mut self.timers
+    }
+    pub fn last_stats(&self) -> StepStats {
+        self.last
+    }
+
+    /// Replace the wall (a parameter changed) together with its recomputed `C_m` grid;
+    /// the next step uses both.
+    pub fn replace_wall(&mut self, wall: F, correction: Option<CorrectionGrid<D>>) {
+        self.wall = wall;
+        if self.settings.wall_model == WallModelKind::Corrected {
+            self.correction = correction;
+        }
+        self.update_wall_samples();
+    }
+
+    /// Gravity at the current step: ramped smoothly from zero over the settling steps.
+    fn gravity(&self) -> Vector<D> {
+        if !self.settings.effects.gravity {
+            return Vector::<D>::zeros();
+        }
+        let g = Vector::<D>::from_column_slice(&self.settings.gravity);
+        let ns = self.settings.settle_steps;
+        if self.step >= ns {
+            g
+        } else {
+            let t = (self.step + 1) as f64 / ns as f64;
+            g * (0.5 - 0.5 * (std::f64::consts::PI * t).cos())
+        }
+    }
+
+    /// Rebuild the neighbour list when any particle moved more than half the skin.
+    fn ensure_neighbors(&mut self) {
+        let half = 0.5 * self.skin;
+        let stale = self.neighbor_reference.len() != self.particles.len()
+            || self
+                .particles
+                .position
+                .par_iter()
+                .zip(&self.neighbor_reference)
+                .any(|(x, r)| (x - r).norm_squared() > half * half);
+        if stale {
+            let radius = self.settings.re + self.skin;
+            let pos = &self.particles.position;
+            let nl = &mut self.neighbors;
+            self.timers.time("neighbors", || nl.build(pos, radius));
+            self.neighbor_reference.clone_from(&self.particles.position);
+        }
+    }
+
+    fn update_wall_samples(&mut self) {
+        let s = &self.settings;
+        let tol = 1e-6 * s.spacing;
+        let (wall, table, corr) = (&self.wall, &self.table, self.correction.as_ref());
+        let pos = &self.particles.position;
+        let out = &mut self.wall_samples;
+        out.resize(pos.len(), WallSample::far());
+        let (est, all) = (s.distance, s.correct_all_wall_terms);
+        self.timers.time("wall", || {
+            out.par_iter_mut().zip(pos).for_each(|(o, x)| {
+                *o = wall_terms::sample(wall, x, est, tol, table, corr, all);
+            })
+        });
+    }
+
+    fn update_number_density(&mut self) {
+        let re = self.settings.re;
+        let pos = &self.particles.position;
+        let nl = &self.neighbors;
+        let ws = &self.wall_samples;
+        let beta_n0 = self.settings.surface_threshold * self.constants.n0;
+        let has_list = nl.start.len() == pos.len() + 1;
+        let p = &mut self.particles;
+        let (nd, surf) = (&mut p.number_density, &mut p.surface);
+        self.timers.time("density", || {
+            nd.par_iter_mut()
+                .zip(surf.par_iter_mut())
+                .enumerate()
+                .for_each(|(i, (n, s))| {
+                    let xi = pos[i];
+                    let mut sum = ws[i].values.density;
+                    if has_list {
+                        for &j in nl.of(i) {
+                            sum += weight((pos[j as usize] - xi).norm(), re);
+                        }
+                    }
+                    *n = sum;
+                    *s = sum < beta_n0;
+                });
+        });
+    }
+
+    /// Advance one time step.
+    pub fn step(&mut self) -> Result<StepStats, StepError> {
+        let dt = self.settings.dt;
+        let g = self.gravity();
+        self.ensure_neighbors();
+        self.predict(g);
+        if self.settings.effects.collision {
+            self.ensure_neighbors();
+            self.collide();
+        }
+        self.ensure_neighbors();
+        self.update_wall_samples();
+        self.update_number_density();
+        let info = self.solve_pressure(g)?;
+        self.correct(g);
+        self.step += 1;
+        self.time += dt;
+        let max_speed = self
+            .particles
+            .velocity
+            .par_iter()
+            .map(|v| v.norm())
+            .reduce(|| 0.0, f64::max);
+        self.last = StepStats {
+            step: self.step,
+            time: self.time,
+            ppe_iterations: info.0,
+            ppe_residual: info.1,
+            ppe_converged: info.2,
+            ppe_unknowns: self.rhs.len(),
+            max_speed,
+            surface_particles: self.particles.surface.iter().filter(|&&s| s).count(),
+        };
+        Ok(self.last)
+    }
+
+    /// Explicit part: viscosity (at `x^k`) and gravity, then `x* = x + dt v*`.
+    fn predict(&mut self, g: Vector<D>) {
+        let s = &self.settings;
+        let dt = s.dt;
+        if s.effects.viscosity {
+            let coef = s.viscosity * 2.0 * D as f64 / (self.constants.lambda * self.constants.n0);
+            let re = s.re;
+            let (pos, vel) = (&self.particles.position, &self.particles.velocity);
+            let (nl, ws) = (&self.neighbors, &self.wall_samples);
+            let acc = &mut self.scratch;
+            self.timers.time("viscosity", || {
+                acc.par_iter_mut().enumerate().for_each(|(i, a)| {
+                    let (xi, vi) = (pos[i], vel[i]);
+                    let mut lap = Vector::<D>::zeros();
+                    for &j in nl.of(i) {
+                        let j = j as usize;
+                        let w = weight((pos[j] - xi).norm(), re);
+                        if w > 0.0 {
+                            lap += (vel[j] - vi) * w;
+                        }
+                    }
+                    // Wall part: a no-slip wall at rest, `-nu 2D/(lambda n0) v_i n_iw`.
+                    lap -= vi * ws[i].values.density;
+                    *a = lap * coef;
+                });
+            });
+            let acc = &self.scratch;
+            self.particles
+                .velocity
+                .par_iter_mut()
+                .zip(acc)
+                .for_each(|(v, a)| *v += a * dt);
+        }
+        let p = &mut self.particles;
+        self.timers.time("advect", || {
+            p.velocity
+                .par_iter_mut()
+                .zip(p.position.par_iter_mut())
+                .for_each(|(v, x)| {
+                    *v += g * dt;
+                    *x += *v * dt;
+                });
+        });
+    }
+
+    /// Collision model (after Zhang et al. 2017 / MPS-Basic): approaching particle pairs
+    /// closer than `collision_distance l` exchange normal momentum with restitution `e`;
+    /// particles closer than `wall_collision_distance l` to the wall and moving into it
+    /// have their normal velocity reflected with restitution `e`.
+    fn collide(&mut self) {
+        let s = &self.settings;
+        let (dt, l, e) = (s.dt, s.spacing, s.restitution);
+        let cd = s.collision_distance * l;
+        let wcd = s.wall_collision_distance * l;
+        let (wall, est) = (&self.wall, s.distance);
+        let tol = 1e-6 * l;
+        let (pos, vel) = (&self.particles.position, &self.particles.velocity);
+        let nl = &self.neighbors;
+        let dv = &mut self.scratch;
+        self.timers.time("collision", || {
+            dv.par_iter_mut().enumerate().for_each(|(i, out)| {
+                let (xi, vi) = (pos[i], vel[i]);
+                let mut d = Vector::<D>::zeros();
+                for &j in nl.of(i) {
+                    let j = j as usize;
+                    let r = pos[j] - xi;
+                    let dist2 = r.norm_squared();
+                    if dist2 < cd * cd && dist2 > 0.0 {
+                        let dist = dist2.sqrt();
+                        let approach = (vi - vel[j]).dot(&r) / dist;
+                        if approach > 0.0 {
+                            d -= r * (0.5 * (1.0 + e) * approach / dist);
+                        }
+                    }
+                }
+                let vn = vi + d;
+                let (sd, n) = wall_terms::wall_distance(wall, &xi, est, tol);
+                if sd < wcd {
+                    let into = vn.dot(&n);
+                    if into < 0.0 {
+                        d -= n * ((1.0 + e) * into);
+                    }
+                }
+                *out = d;
+            });
+        });
+        let dv = &self.scratch;
+        let p = &mut self.particles;
+        p.velocity
+            .par_iter_mut()
+            .zip(p.position.par_iter_mut())
+            .zip(dv)
+            .for_each(|((v, x), d)| {
+                *v += d;
+                *x += d * dt;
+            });
+    }
+
+    /// Assemble and solve the pressure Poisson equation; returns (iterations, residual,
+    /// converged).
+    fn solve_pressure(&mut self, g: Vector<D>) -> Result<(usize, f64, bool), StepError> {
+        let s = &self.settings;
+        let (rho, dt, l, re) = (s.density, s.dt, s.spacing, s.re);
+        let LatticeConstants { n0, lambda } = self.constants;
+        let a = 2.0 * D as f64 / (lambda * n0);
+        let comp = if s.effects.compressibility {
+            1.0 / (dt * s.sound_speed).powi(2)
+        } else {
+            0.0
+        };
+        let n = self.particles.len();
+        // Row numbering of the unknowns (particles that are not free surface).
+        let mut rows = 0;
+        for i in 0..n {
+            if self.particles.surface[i] {
+                self.row_of[i] = NO_ROW;
+            } else {
+                self.row_of[i] = rows;
+                rows += 1;
+            }
+        }
+        let (pos, nd) = (&self.particles.position, &self.particles.number_density);
+        let (nl, ws, row_of) = (&self.neighbors, &self.wall_samples, &self.row_of);
+        let wall_lap = s.wall_laplacian;
+        let (matrix, rhs, unknowns) = (&mut self.matrix, &mut self.rhs, &mut self.unknowns);
+        let pressure = &self.particles.pressure;
+        self.timers.time("ppe_assemble", || {
+            matrix.clear();
+            matrix.n = rows;
+            rhs.clear();
+            unknowns.clear();
+            let mut entries: Vec<(usize, f64)> = Vec::with_capacity(64);
+            for i in 0..n {
+                let ri = row_of[i];
+                if ri == NO_ROW {
+                    continue;
+                }
+                let xi = pos[i];
+                entries.clear();
+                let mut diag = comp;
+                for &j in nl.of(i) {
+                    let j = j as usize;
+                    let w = weight((pos[j] - xi).norm(), re);
+                    if w > 0.0 {
+                        diag += a * w;
+                        let rj = row_of[j];
+                        if rj != NO_ROW {
+                            entries.push((rj, -a * w));
+                        }
+                    }
+                }
+                entries.push((ri, diag));
+                entries.sort_unstable_by_key(|e| e.0);
+                matrix.push_row(entries.iter().copied());
+                let wsi = &ws[i];
+                let lap_w = match wall_lap {
+                    WallLaplacian::None => 0.0,
+                    WallLaplacian::Paper => {
+                        let d = wsi.distance;
+                        if d < l {
+                            2.0 * rho * (l - d) * d / (lambda * dt * dt)
+                        } else {
+                            0.0
+                        }
+                    }
+                    WallLaplacian::Mirror => {
+                        if wsi.near() {
+                            a * rho * g.dot(&wsi.normal) * wsi.values.first_moment
+                        } else {
+                            0.0
+                        }
+                    }
+                };
+                rhs.push(rho / (dt * dt) * (nd[i] - n0) / n0 + lap_w);
+                unknowns.push(pressure[i]);
+            }
+        });
+        let params = self.settings.ppe;
+        let (matrix, rhs, unknowns, solver) =
+            (&self.matrix, &self.rhs, &mut self.unknowns, &mut self.solver);
+        let result = self
+            .timers
+            .time("ppe_solve", || solver.solve(matrix, rhs, unknowns, &params));
+        let info = match result {
+            Ok(info) => (info.iterations, info.residual, info.converged),
+            Err(SolveError::NotConverged {
+                iterations,
+                residual,
+            }) => (iterations, residual, false),
+            Err(e) => {
+                return Err(StepError::Pressure {
+                    step: self.step,
+                    source: e,
+                })
+            }
+        };
+        let clamp = self.settings.clamp_negative_pressure;
+        let (row_of, unknowns) = (&self.row_of, &self.unknowns);
+        self.particles
+            .pressure
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(i, p)| {
+                let r = row_of[i];
+                *p = if r == NO_ROW {
+                    0.0
+                } else if clamp {
+                    unknowns[r].max(0.0)
+                } else {
+                    unknowns[r]
+                };
+            });
+        Ok(info)
+    }
+
+    /// Pressure gradient with the minimum pressure `phat_i` and the wall part, then the
+    /// correction `v += dt a`, `x += dt^2 a`.
+    fn correct(&mut self, g: Vector<D>) {
+        let s = &self.settings;
+        let (rho, dt, l, re) = (s.density, s.dt, s.spacing, s.re);
+        let n0 = self.constants.n0;
+        let coef = D as f64 / (rho * n0);
+        let mirror = s.wall_gradient == WallGradient::Mirror;
+        let (pos, pres) = (&self.particles.position, &self.particles.pressure);
+        let (nl, ws) = (&self.neighbors, &self.wall_samples);
+        let phat = &mut self.min_pressure;
+        let acc = &mut self.scratch;
+        self.timers.time("gradient", || {
+            phat.par_iter_mut().enumerate().for_each(|(i, m)| {
+                let xi = pos[i];
+                let mut lo = pres[i];
+                for &j in nl.of(i) {
+                    let j = j as usize;
+                    if (pos[j] - xi).norm_squared() < re * re {
+                        lo = lo.min(pres[j]);
+                    }
+                }
+                *m = lo;
+            });
+            let phat = &*phat;
+            acc.par_iter_mut().enumerate().for_each(|(i, out)| {
+                let xi = pos[i];
+                let ph = phat[i];
+                let mut sum = Vector::<D>::zeros();
+                for &j in nl.of(i) {
+                    let j = j as usize;
+                    let e = pos[j] - xi;
+                    let r2 = e.norm_squared();
+                    if r2 < re * re {
+                        let w = weight(r2.sqrt(), re);
+                        sum += e * ((pres[j] - ph) * w / r2);
+                    }
+                }
+                let mut a = -sum * coef;
+                let wsi = &ws[i];
+                if wsi.near() {
+                    let nrm = wsi.normal;
+                    if mirror {
+                        let v = &wsi.values;
+                        let gn = g.dot(&nrm);
+                        let tg = nrm * (v.t_nn * gn) + (g - nrm * gn) * v.t_tt;
+                        a -= (nrm * ((pres[i] - ph) * v.gradient) + tg * rho) * coef;
+                    }
+                    let d = wsi.distance;
+                    if d < l {
+                        a += nrm * ((l - d) / (dt * dt));
+                    }
+                }
+                *out = a;
+            });
+        });
+        let acc = &self.scratch;
+        let damp = if self.step < s.settle_steps {
+            1.0 - s.settle_damping
+        } else {
+            1.0
+        };
+        let p = &mut self.particles;
+        self.timers.time("advect", || {
+            p.velocity
+                .par_iter_mut()
+                .zip(p.position.par_iter_mut())
+                .zip(acc)
+                .for_each(|((v, x), a)| {
+                    *v += a * dt;
+                    *x += a * (dt * dt);
+                    *v *= damp;
+                });
+        });
+    }
+
+    /// Particles outside the wall (`f < 0`).
+    pub fn escaped(&self) -> usize {
+        self.particles
+            .position
+            .par_iter()
+            .filter(|x| self.wall.value(x) < 0.0)
+            .count()
+    }
+
+    /// Particles with a non-finite position, velocity or pressure.
+    pub fn non_finite(&self) -> usize {
+        let p = &self.particles;
+        (0..p.len())
+            .into_par_iter()
+            .filter(|&i| {
+                !(p.position[i].iter().all(|v| v.is_finite())
+                    && p.velocity[i].iter().all(|v| v.is_finite())
+                    && p.pressure[i].is_finite()
+                    && p.number_density[i].is_finite())
+            })
+            .count()
+    }
+}

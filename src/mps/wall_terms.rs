@@ -1,0 +1,102 @@
+//! Per-particle wall quantities: distance and normal (paper Eq. 4, or a projected
+//! distance), and the wall sums of the chosen weight model (flat table, optionally times
+//! the curved-wall correction `C_i`).
+
+use super::settings::DistanceEstimate;
+use crate::boundary::{CorrectionGrid, FlatWallTable, FlatWallValues};
+use crate::geometry::{ImplicitField, Vector};
+
+/// Wall data of one particle at the current positions.
+#[derive(Clone, Copy, Debug)]
+pub struct WallSample<const D: usize> {
+    /// Signed distance to the wall: positive in the fluid domain, negative behind the wall.
+    pub distance: f64,
+    /// Unit normal pointing into the fluid.
+    pub normal: Vector<D>,
+    /// The curved-wall correction `C_i` (1 for the flat model or far from the wall).
+    pub correction: f64,
+    /// Wall sums: `density` is `n_iw`; the moments are scaled by `C_i` only when the
+    /// correction applies to every wall term.
+    pub values: FlatWallValues,
+}
+
+impl<const D: usize> WallSample<D> {
+    /// A particle beyond the wall's reach.
+    pub fn far() -> Self {
+        Self {
+            distance: f64::INFINITY,
+            normal: Vector::<D>::zeros(),
+            correction: 1.0,
+            values: FlatWallValues::default(),
+        }
+    }
+
+    /// Whether any wall term acts on the particle.
+    #[inline]
+    pub fn near(&self) -> bool {
+        self.values.density > 0.0
+    }
+}
+
+/// Signed distance and inward normal of `x` with the chosen estimate.
+#[inline]
+pub fn wall_distance<const D: usize, F: ImplicitField<D>>(
+    wall: &F,
+    x: &Vector<D>,
+    estimate: DistanceEstimate,
+    tol: f64,
+) -> (f64, Vector<D>) {
+    let (f, g) = wall.eval(x);
+    let norm = g.norm();
+    if norm == 0.0 || !norm.is_finite() || !f.is_finite() {
+        return (f64::INFINITY, Vector::<D>::zeros());
+    }
+    let n = g / norm;
+    let first = f / norm;
+    match estimate {
+        DistanceEstimate::FirstOrder => (first, n),
+        DistanceEstimate::Projected => match wall.project(x, tol, 30) {
+            Some(p) => ((x - p).norm().copysign(f), n),
+            None => (first, n),
+        },
+    }
+}
+
+/// Wall sums for a particle at signed distance `s` with correction `c`.
+#[inline]
+pub fn wall_values(table: &FlatWallTable, s: f64, c: f64, correct_all: bool) -> FlatWallValues {
+    let flat = table.eval(s.max(0.0));
+    if correct_all {
+        flat.scaled(c)
+    } else {
+        FlatWallValues {
+            density: flat.density * c,
+            ..flat
+        }
+    }
+}
+
+/// The full wall sample of a particle.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn sample<const D: usize, F: ImplicitField<D>>(
+    wall: &F,
+    x: &Vector<D>,
+    estimate: DistanceEstimate,
+    tol: f64,
+    table: &FlatWallTable,
+    correction: Option<&CorrectionGrid<D>>,
+    correct_all: bool,
+) -> WallSample<D> {
+    let (s, normal) = wall_distance(wall, x, estimate, tol);
+    if s >= table.re() {
+        return WallSample::far();
+    }
+    let c = correction.map_or(1.0, |g| g.eval(x));
+    WallSample {
+        distance: s,
+        normal,
+        correction: c,
+        values: wall_values(table, s, c, correct_all),
+    }
+}

@@ -1,0 +1,259 @@
+//! Running a case: build the simulation from a scene (with the corrected model's
+//! precomputation), step it, and feed the sinks. The CLI's `imps run` is a thin wrapper
+//! over [`run_case`]; tests and other front ends call the same functions.
+
+use crate::boundary::dummy::{Arrangement, DummySettings};
+use crate::boundary::{precompute, CorrectionBand, FlatWallTable, PrecomputeSettings};
+use crate::geometry::{Aabb, Vector, Wall};
+use crate::io::csv::FinalCsv;
+use crate::io::summary::{PrecomputeSummary, Summary, SummaryJson};
+use crate::io::{Frame, Sink};
+use crate::mps::wall_terms::wall_distance;
+use crate::mps::{Particles, Settings, Simulation, StepError, WallModelKind};
+use crate::scene::schema::ArrangementName;
+use crate::scene::{Scene, SceneError};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Options of one run.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Steps to run (default: the case's `numerics.steps`).
+    pub steps: Option<usize>,
+    /// Average each particle's pressure over the last K steps (`p_avg`), 0 for none.
+    pub average_last: usize,
+    /// Directory for `final.csv`, `summary.json` and `case.toml`.
+    pub out: Option<PathBuf>,
+    /// Show a progress bar (it hides itself when stderr is not a terminal).
+    pub progress: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("{0}")]
+    Scene(#[from] SceneError),
+    #[error("{0}")]
+    Step(#[from] StepError),
+    #[error("output: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// The result of a run: its summary and the final particle state with the averaged
+/// pressure (when requested).
+pub struct RunResult<const D: usize> {
+    pub summary: Summary,
+    pub simulation: Simulation<D, Wall<D>>,
+    pub pressure_average: Option<Vec<f64>>,
+}
+
+/// Precomputation settings of a scene.
+pub fn precompute_settings<const D: usize>(scene: &Scene, settings: &Settings<D>) -> PrecomputeSettings {
+    let c = &scene.case.wall.correction;
+    let l = settings.spacing;
+    let mut dummy = DummySettings::new(l, c.thickness * settings.re);
+    dummy.surface_iterations = c.surface_iterations;
+    dummy.volume_iterations = c.volume_iterations;
+    dummy.seed = c.seed;
+    PrecomputeSettings {
+        arrangement: match c.arrangement {
+            ArrangementName::Poisson => Arrangement::PoissonRelaxed,
+            ArrangementName::PoissonRaw => Arrangement::PoissonRaw,
+            ArrangementName::UniformGrid => Arrangement::UniformGrid,
+        },
+        grid_spacing: c.grid_spacing * l,
+        band: CorrectionBand {
+            d_lo: c.band[0] * l,
+            d_hi: c.band[1] * l,
+        },
+        dummy,
+    }
+}
+
+/// The box where the corrected model needs `C_m`: the wall's bounds when it is bounded,
+/// else the fluid's bounding box grown by a margin.
+pub fn correction_region<const D: usize>(wall: &Wall<D>, particles: &Particles<D>, re: f64) -> Aabb<D> {
+    if let Some(b) = wall.bounds() {
+        return b;
+    }
+    let mut lo = Vector::<D>::repeat(f64::INFINITY);
+    let mut hi = Vector::<D>::repeat(f64::NEG_INFINITY);
+    for x in &particles.position {
+        for k in 0..D {
+            lo[k] = lo[k].min(x[k]);
+            hi[k] = hi[k].max(x[k]);
+        }
+    }
+    Aabb::new(lo, hi).inflated(2.0 * re)
+}
+
+/// Build the simulation of a scene, running the precomputation for the corrected model.
+pub fn build_simulation<const D: usize>(
+    scene: &Scene,
+) -> Result<(Simulation<D, Wall<D>>, Option<PrecomputeSummary>), SceneError> {
+    let setup = scene.build::<D>()?;
+    let s = &setup.settings;
+    let mut pre_summary = None;
+    let correction = if s.wall_model == WallModelKind::Corrected {
+        let table = FlatWallTable::new::<D>(s.spacing, s.re, s.table_min_distance * s.spacing);
+        let region = correction_region(&setup.wall, &setup.particles, s.re);
+        let pre = precompute_settings(scene, s);
+        let (wall, est, tol) = (&setup.wall, s.distance, 1e-6 * s.spacing);
+        let dist = |x: &Vector<D>| {
+            let (d, n) = wall_distance(wall, x, est, tol);
+            (d.abs(), n)
+        };
+        let out = precompute(&setup.wall, dist, &table, &region, &pre);
+        pre_summary = Some(PrecomputeSummary {
+            dummy_particles: out.dummy_count,
+            grid_nodes: out.grid.len(),
+            dummy_seconds: out.dummy_seconds,
+            grid_seconds: out.grid_seconds,
+        });
+        Some(out.grid)
+    } else {
+        None
+    };
+    let sim = Simulation::new(setup.settings, setup.wall, correction, setup.particles);
+    Ok((sim, pre_summary))
+}
+
+/// Run a built simulation for `steps` steps, feeding `sinks`.
+pub fn run_simulation<const D: usize>(
+    scene: &Scene,
+    mut sim: Simulation<D, Wall<D>>,
+    precompute: Option<PrecomputeSummary>,
+    opts: &RunOptions,
+    sinks: &mut [Box<dyn Sink<D>>],
+) -> Result<RunResult<D>, RunError> {
+    let steps = opts.steps.unwrap_or(scene.case.numerics.steps);
+    let interval = scene.case.output.interval;
+    let n = sim.particles().len();
+    let k_avg = opts.average_last.min(steps);
+    let mut p_sum = vec![0.0; if k_avg > 0 { n } else { 0 }];
+    let bar = if opts.progress {
+        let pb = indicatif::ProgressBar::new(steps as u64);
+        pb.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Some(pb)
+    } else {
+        None
+    };
+    let (mut it_sum, mut it_max, mut res_sum, mut res_max, mut unconverged) = (0usize, 0, 0.0, 0.0f64, 0);
+    let t0 = Instant::now();
+    for k in 0..steps {
+        let st = sim.step()?;
+        it_sum += st.ppe_iterations;
+        it_max = it_max.max(st.ppe_iterations);
+        res_sum += st.ppe_residual;
+        res_max = res_max.max(st.ppe_residual);
+        if !st.ppe_converged {
+            unconverged += 1;
+        }
+        if k_avg > 0 && k + k_avg >= steps {
+            for (s, p) in p_sum.iter_mut().zip(&sim.particles().pressure) {
+                *s += p;
+            }
+        }
+        if interval > 0 && st.step % interval == 0 && !sinks.is_empty() {
+            let frame = Frame {
+                step: st.step,
+                time: st.time,
+                particles: sim.particles(),
+                pressure_average: None,
+            };
+            for s in sinks.iter_mut() {
+                s.frame(&frame)?;
+            }
+        }
+        if let Some(pb) = &bar {
+            pb.inc(1);
+            if k % 50 == 0 {
+                pb.set_message(format!("max |v| {:.3} m/s, PPE {} it", st.max_speed, st.ppe_iterations));
+            }
+        }
+    }
+    let wall_seconds = t0.elapsed().as_secs_f64();
+    if let Some(pb) = bar {
+        pb.finish_and_clear();
+    }
+    let avg: Option<Vec<f64>> = (k_avg > 0).then(|| p_sum.iter().map(|s| s / k_avg as f64).collect());
+    let mut speeds: Vec<f64> = sim.particles().velocity.iter().map(|v| v.norm()).collect();
+    speeds.sort_by(|a, b| a.total_cmp(b));
+    let median_speed = if speeds.is_empty() { 0.0 } else { speeds[speeds.len() / 2] };
+    let c = sim.constants();
+    let s = sim.settings();
+    let summary = Summary {
+        case: scene.name.clone(),
+        dimension: D,
+        steps,
+        particles: n,
+        simulated_time: sim.time(),
+        wall_seconds,
+        seconds_per_phase: sim
+            .timers()
+            .entries()
+            .iter()
+            .map(|(k, v)| (k.to_string(), *v))
+            .collect(),
+        us_per_particle_step: wall_seconds * 1e6 / (n.max(1) * steps.max(1)) as f64,
+        ppe_iterations_mean: it_sum as f64 / steps.max(1) as f64,
+        ppe_iterations_max: it_max,
+        ppe_residual_mean: res_sum / steps.max(1) as f64,
+        ppe_residual_max: res_max,
+        ppe_unconverged_steps: unconverged,
+        max_speed: speeds.last().copied().unwrap_or(0.0),
+        median_speed,
+        escaped: sim.escaped(),
+        non_finite: sim.non_finite(),
+        effects: s.effects.names().iter().map(|e| e.to_string()).collect(),
+        wall_model: s.wall_model.name().to_string(),
+        n0: c.n0,
+        lambda: c.lambda,
+        sound_speed: s.sound_speed,
+        dt: s.dt,
+        precompute,
+    };
+    let frame = Frame {
+        step: sim.step_count(),
+        time: sim.time(),
+        particles: sim.particles(),
+        pressure_average: avg.as_deref(),
+    };
+    for sink in sinks.iter_mut() {
+        sink.finish(&frame, &summary)?;
+    }
+    Ok(RunResult {
+        summary,
+        simulation: sim,
+        pressure_average: avg,
+    })
+}
+
+/// Build and run a scene of dimension `D` with the sinks `--out` asks for.
+pub fn run_dim<const D: usize>(scene: &Scene, opts: &RunOptions) -> Result<RunResult<D>, RunError> {
+    let (sim, pre) = build_simulation::<D>(scene)?;
+    let mut sinks: Vec<Box<dyn Sink<D>>> = Vec::new();
+    if let Some(dir) = &opts.out {
+        std::fs::create_dir_all(dir)?;
+        std::fs::write(dir.join("case.toml"), &scene.text)?;
+        sinks.push(Box::new(FinalCsv {
+            path: dir.join("final.csv"),
+        }));
+        sinks.push(Box::new(SummaryJson {
+            path: dir.join("summary.json"),
+        }));
+    }
+    run_simulation(scene, sim, pre, opts, &mut sinks)
+}
+
+/// Build and run a scene of either dimension; returns its summary.
+pub fn run_case(scene: &Scene, opts: &RunOptions) -> Result<Summary, RunError> {
+    Ok(match scene.case.dimension {
+        2 => run_dim::<2>(scene, opts)?.summary,
+        _ => run_dim::<3>(scene, opts)?.summary,
+    })
+}

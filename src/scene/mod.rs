@@ -1,0 +1,251 @@
+//! Case files: parse a TOML scene, apply `--set` overrides, validate it once, and build
+//! the solver's inputs (settings, wall, particles, precomputation plan).
+
+pub mod error;
+pub mod fill;
+pub mod overrides;
+pub mod schema;
+
+pub use error::SceneError;
+pub use schema::CaseFile;
+
+use crate::geometry::{build_wall, Wall};
+use crate::linsolve::{Method, Preconditioner, SolverParams};
+use crate::mps::{Effects, Particles, Settings};
+use error::line_of;
+use schema::{EffectName, MethodName, PreconditionerName};
+use std::path::Path;
+
+/// A parsed, validated case.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// Case name (the `name` key or the file stem).
+    pub name: String,
+    /// The file name errors refer to.
+    pub origin: String,
+    /// The case text after overrides (what `--out` saves as `case.toml`).
+    pub text: String,
+    pub case: CaseFile,
+}
+
+/// Everything a simulation of dimension `D` is built from.
+pub struct Setup<const D: usize> {
+    pub settings: Settings<D>,
+    pub wall: Wall<D>,
+    pub particles: Particles<D>,
+}
+
+impl Scene {
+    /// Read and validate a case file with `--set` overrides `(key, value)`.
+    pub fn load(path: &Path, overrides: &[(String, String)]) -> Result<Self, SceneError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SceneError::new(&origin, None, None, format!("cannot read: {e}")))?;
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "case".into());
+        Self::parse(&text, &origin, &stem, overrides)
+    }
+
+    /// Validate case `text` (named `origin` in errors).
+    pub fn parse(
+        text: &str,
+        origin: &str,
+        default_name: &str,
+        overrides: &[(String, String)],
+    ) -> Result<Self, SceneError> {
+        let mut doc: toml_edit::DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| {
+            let line = e.span().map(|s| line_of(text, s.start));
+            SceneError::new(origin, line, None, e.message())
+        })?;
+        for (key, value) in overrides {
+            overrides::apply(&mut doc, key, value).map_err(|m| {
+                SceneError::new(origin, None, Some(key), format!("--set {key}={value}: {m}"))
+            })?;
+        }
+        let text = doc.to_string();
+        let case: CaseFile = toml::from_str(&text).map_err(|e| {
+            let line = e.span().map(|s| line_of(&text, s.start));
+            let msg = e.message().to_string();
+            SceneError::new(origin, line, None, msg)
+        })?;
+        let name = case.name.clone().unwrap_or_else(|| default_name.to_string());
+        let scene = Self {
+            name,
+            origin: origin.to_string(),
+            text,
+            case,
+        };
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// An error at dotted `key`, with the line it is on.
+    pub fn error_at(&self, key: &str, message: impl Into<String>) -> SceneError {
+        let line = self
+            .text
+            .parse::<toml_edit::Document<String>>()
+            .ok()
+            .and_then(|d| overrides::span_of(&d, key))
+            .map(|s| line_of(&self.text, s.start));
+        SceneError::new(&self.origin, line, Some(key), message)
+    }
+
+    /// Checks that need more than the types: ranges and consistency. Geometry and
+    /// fluid-fill checks run in [`Scene::build`] (which `imps check` also runs).
+    fn validate(&self) -> Result<(), SceneError> {
+        let c = &self.case;
+        let positive = |key: &str, v: f64| -> Result<(), SceneError> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(self.error_at(key, format!("must be a positive number, got {v}")))
+            }
+        };
+        if c.dimension != 2 && c.dimension != 3 {
+            return Err(self.error_at("dimension", format!("must be 2 or 3, got {}", c.dimension)));
+        }
+        positive("physics.density", c.physics.density)?;
+        positive("numerics.spacing", c.numerics.spacing)?;
+        positive("numerics.dt", c.numerics.dt)?;
+        if !(c.numerics.re.is_finite() && c.numerics.re > 1.0) {
+            return Err(self.error_at(
+                "numerics.re",
+                format!(
+                    "the effective radius (in units of l) must exceed 1 so a particle has neighbours, got {}",
+                    c.numerics.re
+                ),
+            ));
+        }
+        if !(c.physics.viscosity.is_finite() && c.physics.viscosity >= 0.0) {
+            return Err(self.error_at("physics.viscosity", "must be zero or positive"));
+        }
+        if c.effects.contains(&EffectName::Gravity) && c.physics.gravity.len() != c.dimension {
+            return Err(self.error_at(
+                "physics.gravity",
+                format!(
+                    "the `gravity` effect needs a gravity vector of {} entries, got {}",
+                    c.dimension,
+                    c.physics.gravity.len()
+                ),
+            ));
+        }
+        if c.physics.gravity.iter().any(|g| !g.is_finite()) {
+            return Err(self.error_at("physics.gravity", "must be finite"));
+        }
+        if c.effects.contains(&EffectName::Compressibility) {
+            positive("numerics.sound_speed", c.numerics.sound_speed)?;
+        }
+        let beta = c.numerics.surface_threshold;
+        if !(beta > 0.0 && beta <= 1.0) {
+            return Err(self.error_at("numerics.surface_threshold", "must lie in (0, 1]"));
+        }
+        positive("numerics.ppe.tolerance", c.numerics.ppe.tolerance)?;
+        if c.numerics.ppe.max_iterations == 0 {
+            return Err(self.error_at("numerics.ppe.max_iterations", "must be at least 1"));
+        }
+        let col = &c.numerics.collision;
+        positive("numerics.collision.distance", col.distance)?;
+        positive("numerics.collision.wall_distance", col.wall_distance)?;
+        if !(0.0..=1.0).contains(&col.restitution) {
+            return Err(self.error_at("numerics.collision.restitution", "must lie in [0, 1]"));
+        }
+        if !(0.0..1.0).contains(&c.start.damping) {
+            return Err(self.error_at("start.damping", "must lie in [0, 1)"));
+        }
+        let corr = &c.wall.correction;
+        positive("wall.correction.grid_spacing", corr.grid_spacing)?;
+        positive("wall.correction.thickness", corr.thickness)?;
+        let [lo, hi] = corr.band;
+        if !(lo > 0.0 && hi > lo && hi < c.numerics.re) {
+            return Err(self.error_at(
+                "wall.correction.band",
+                format!("needs 0 < d_lo < d_hi < re = {} (in l), got [{lo}, {hi}]", c.numerics.re),
+            ));
+        }
+        if !(c.wall.table_min_distance > 0.0 && c.wall.table_min_distance < 1.0) {
+            return Err(self.error_at("wall.table_min_distance", "must lie in (0, 1)"));
+        }
+        if c.fluid.regions.is_empty() {
+            return Err(self.error_at("fluid.regions", "at least one fluid region is needed"));
+        }
+        if let Some(off) = &c.fluid.lattice_offset {
+            if off.len() != c.dimension {
+                return Err(self.error_at("fluid.lattice_offset", "needs one entry per dimension"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The effects this scene asks for.
+    pub fn effects(&self) -> Effects {
+        let has = |e| self.case.effects.contains(&e);
+        Effects {
+            gravity: has(EffectName::Gravity),
+            viscosity: has(EffectName::Viscosity),
+            collision: has(EffectName::Collision),
+            compressibility: has(EffectName::Compressibility),
+        }
+    }
+
+    /// Build the wall, the settings and the fluid particles for dimension `D`
+    /// (`D` must equal `dimension`).
+    pub fn build<const D: usize>(&self) -> Result<Setup<D>, SceneError> {
+        assert_eq!(D, self.case.dimension, "Scene::build called with the wrong dimension");
+        let c = &self.case;
+        let geo = |e: crate::geometry::GeometryError| {
+            let key = e.path.clone();
+            self.error_at(&key, e.to_string())
+        };
+        let wall: Wall<D> = build_wall(&c.wall.shape, c.wall.params.clone()).map_err(geo)?;
+        let l = c.numerics.spacing;
+        let mut gravity = [0.0; D];
+        for (k, g) in c.physics.gravity.iter().take(D).enumerate() {
+            gravity[k] = *g;
+        }
+        let ppe = SolverParams {
+            method: match c.numerics.ppe.method {
+                MethodName::Cg => Method::Cg,
+                MethodName::Cholesky => Method::Cholesky,
+            },
+            preconditioner: match c.numerics.ppe.preconditioner {
+                PreconditionerName::Jacobi => Preconditioner::Jacobi,
+                PreconditionerName::Ic0 => Preconditioner::Ic0,
+                PreconditionerName::None => Preconditioner::None,
+            },
+            tolerance: c.numerics.ppe.tolerance,
+            max_iterations: c.numerics.ppe.max_iterations,
+        };
+        let settings = Settings {
+            spacing: l,
+            re: c.numerics.re * l,
+            dt: c.numerics.dt,
+            density: c.physics.density,
+            viscosity: c.physics.viscosity,
+            gravity,
+            sound_speed: c.numerics.sound_speed,
+            surface_threshold: c.numerics.surface_threshold,
+            clamp_negative_pressure: c.numerics.clamp_negative_pressure,
+            collision_distance: c.numerics.collision.distance,
+            wall_collision_distance: c.numerics.collision.wall_distance,
+            restitution: c.numerics.collision.restitution,
+            settle_steps: c.start.settle_steps,
+            settle_damping: c.start.damping,
+            effects: self.effects(),
+            wall_model: c.wall.model,
+            distance: c.wall.distance,
+            wall_laplacian: c.wall.laplacian,
+            wall_gradient: c.wall.gradient,
+            correct_all_wall_terms: c.wall.correct_all_terms,
+            table_min_distance: c.wall.table_min_distance,
+            ppe,
+        };
+        let positions = fill::fill_regions(self, &wall, &settings)?;
+        Ok(Setup {
+            settings,
+            wall,
+            particles: Particles::at_rest(positions),
+        })
+    }
+}

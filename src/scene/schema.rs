@@ -1,0 +1,332 @@
+//! The case-file schema (TOML). Every table rejects unknown keys; see `docs/case-files.md`.
+
+use crate::geometry::{Params, ShapeSpec};
+use crate::mps::{DistanceEstimate, WallGradient, WallLaplacian, WallModelKind};
+use serde::{Deserialize, Serialize};
+
+/// A case file.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CaseFile {
+    /// Case name (defaults to the file stem).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Spatial dimension, 2 or 3.
+    pub dimension: usize,
+    /// The effects this scene simulates; anything not listed is not computed.
+    pub effects: Vec<EffectName>,
+    pub physics: Physics,
+    pub fluid: Fluid,
+    pub numerics: Numerics,
+    pub wall: WallSection,
+    #[serde(default)]
+    pub start: Start,
+    #[serde(default)]
+    pub output: Output,
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum EffectName {
+    Gravity,
+    Viscosity,
+    Collision,
+    Compressibility,
+}
+
+/// Physical constants.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Physics {
+    /// Density `rho` [kg/m^3].
+    pub density: f64,
+    /// Kinematic viscosity `nu` [m^2/s]; used by the `viscosity` effect.
+    #[serde(default)]
+    pub viscosity: f64,
+    /// Gravity vector [m/s^2], `dimension` entries; used by the `gravity` effect.
+    #[serde(default)]
+    pub gravity: Vec<f64>,
+}
+
+/// Fluid regions: each a shape (`f > 0` inside), filled with a square/cubic lattice of
+/// spacing `numerics.spacing` and clipped to the wall.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fluid {
+    pub regions: Vec<ShapeSpec>,
+    /// Lattice origin offset as a fraction of `l` per axis (default 0.5: points at
+    /// `(k + 0.5) l`).
+    #[serde(default)]
+    pub lattice_offset: Option<Vec<f64>>,
+    /// Lattice points closer than this to the wall (in `l`) are left empty (default 0.75).
+    #[serde(default = "default_fill_distance")]
+    pub wall_clearance: f64,
+}
+
+fn default_fill_distance() -> f64 {
+    0.75
+}
+
+/// Numerical settings.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Numerics {
+    /// Initial particle spacing `l` [m].
+    pub spacing: f64,
+    /// Effective radius in units of `l` (paper: 3.1).
+    pub re: f64,
+    /// Time step [s].
+    pub dt: f64,
+    /// Number of steps of `imps run` (overridden by `--steps`).
+    pub steps: usize,
+    /// Sound speed `c_s` of the compressibility term [m/s] (effect `compressibility`).
+    #[serde(default = "default_sound_speed")]
+    pub sound_speed: f64,
+    /// Free-surface threshold `beta` (paper: 0.97).
+    #[serde(default = "default_beta")]
+    pub surface_threshold: f64,
+    /// Clip negative pressure to zero after the solve.
+    #[serde(default = "default_true")]
+    pub clamp_negative_pressure: bool,
+    #[serde(default)]
+    pub ppe: PpeSection,
+    #[serde(default)]
+    pub collision: CollisionSection,
+}
+
+fn default_sound_speed() -> f64 {
+    20.0
+}
+fn default_beta() -> f64 {
+    0.97
+}
+fn default_true() -> bool {
+    true
+}
+
+/// The pressure Poisson solver.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PpeSection {
+    /// `cg` (preconditioned conjugate gradient) or `cholesky` (sparse direct, faer).
+    #[serde(default = "default_method")]
+    pub method: MethodName,
+    /// `jacobi`, `ic0` or `none`.
+    #[serde(default = "default_precond")]
+    pub preconditioner: PreconditionerName,
+    /// Relative residual `||b - Ax|| / ||b||`.
+    #[serde(default = "default_tol")]
+    pub tolerance: f64,
+    #[serde(default = "default_max_iter")]
+    pub max_iterations: usize,
+}
+
+impl Default for PpeSection {
+    fn default() -> Self {
+        Self {
+            method: default_method(),
+            preconditioner: default_precond(),
+            tolerance: default_tol(),
+            max_iterations: default_max_iter(),
+        }
+    }
+}
+
+fn default_method() -> MethodName {
+    MethodName::Cg
+}
+fn default_precond() -> PreconditionerName {
+    PreconditionerName::Ic0
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum MethodName {
+    Cg,
+    Cholesky,
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum PreconditionerName {
+    Jacobi,
+    Ic0,
+    None,
+}
+fn default_tol() -> f64 {
+    1e-8
+}
+fn default_max_iter() -> usize {
+    2000
+}
+
+/// The collision model.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollisionSection {
+    /// Particle-particle collision distance in `l`.
+    #[serde(default = "default_coll")]
+    pub distance: f64,
+    /// Particle-wall collision distance in `l`.
+    #[serde(default = "default_coll")]
+    pub wall_distance: f64,
+    /// Restitution coefficient.
+    #[serde(default = "default_restitution")]
+    pub restitution: f64,
+}
+
+impl Default for CollisionSection {
+    fn default() -> Self {
+        Self {
+            distance: default_coll(),
+            wall_distance: default_coll(),
+            restitution: default_restitution(),
+        }
+    }
+}
+
+fn default_coll() -> f64 {
+    0.5
+}
+fn default_restitution() -> f64 {
+    0.2
+}
+
+/// The wall: shape, named parameters and wall-weight model.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct WallSection {
+    /// `flat` (previous method) or `corrected` (Kanetsuki & Nakata).
+    pub model: WallModelKind,
+    /// `first_order` (`|f|/|grad f|`, paper Eq. 4) or `projected`.
+    #[serde(default = "default_distance")]
+    pub distance: DistanceEstimate,
+    /// PPE wall term: `paper`, `mirror` or `none`.
+    #[serde(default = "default_laplacian")]
+    pub laplacian: WallLaplacian,
+    /// Pressure-gradient wall term: `push` (paper) or `mirror`.
+    #[serde(default = "default_gradient")]
+    pub gradient: WallGradient,
+    /// Apply `C_i` to every wall term, not only the number density.
+    #[serde(default = "default_true")]
+    pub correct_all_terms: bool,
+    /// Smallest distance resolved by the flat table, in `l`.
+    #[serde(default = "default_table_min")]
+    pub table_min_distance: f64,
+    #[serde(default)]
+    pub params: Params,
+    pub shape: ShapeSpec,
+    #[serde(default)]
+    pub correction: CorrectionSection,
+}
+
+fn default_distance() -> DistanceEstimate {
+    DistanceEstimate::FirstOrder
+}
+fn default_laplacian() -> WallLaplacian {
+    WallLaplacian::Mirror
+}
+fn default_gradient() -> WallGradient {
+    WallGradient::Mirror
+}
+fn default_table_min() -> f64 {
+    0.2
+}
+
+/// Precomputation settings of the corrected model.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CorrectionSection {
+    /// `poisson` (PDS + relaxation, the paper's), `poisson_raw` (no relaxation) or
+    /// `uniform_grid` (Zhang et al. 2016).
+    #[serde(default = "default_arrangement")]
+    pub arrangement: ArrangementName,
+    /// Background grid spacing in `l`.
+    #[serde(default = "default_grid")]
+    pub grid_spacing: f64,
+    /// Band `[d_lo, d_hi]` (in `l`) where `C_m` is computed directly.
+    #[serde(default = "default_band")]
+    pub band: [f64; 2],
+    /// Thickness of the dummy layer behind the wall, in `re` (paper: 1.5).
+    #[serde(default = "default_thickness")]
+    pub thickness: f64,
+    #[serde(default = "default_iters")]
+    pub surface_iterations: usize,
+    #[serde(default = "default_iters")]
+    pub volume_iterations: usize,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+impl Default for CorrectionSection {
+    fn default() -> Self {
+        Self {
+            arrangement: default_arrangement(),
+            grid_spacing: default_grid(),
+            band: default_band(),
+            thickness: default_thickness(),
+            surface_iterations: default_iters(),
+            volume_iterations: default_iters(),
+            seed: default_seed(),
+        }
+    }
+}
+
+fn default_arrangement() -> ArrangementName {
+    ArrangementName::Poisson
+}
+
+/// Dummy-particle arrangement of the corrected model's precomputation.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ArrangementName {
+    /// Poisson-disk sampling plus relaxation (the paper's, Sec. 3).
+    Poisson,
+    /// Poisson-disk sampling without relaxation.
+    PoissonRaw,
+    /// Regular lattice (Zhang et al. 2016).
+    UniformGrid,
+}
+fn default_grid() -> f64 {
+    0.5
+}
+fn default_band() -> [f64; 2] {
+    [0.5, 2.1]
+}
+fn default_thickness() -> f64 {
+    1.5
+}
+fn default_iters() -> usize {
+    50
+}
+fn default_seed() -> u64 {
+    1
+}
+
+/// The start of the run: gravity ramps up over `settle_steps` with velocity damping.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Start {
+    #[serde(default)]
+    pub settle_steps: usize,
+    #[serde(default)]
+    pub damping: f64,
+}
+
+impl Default for Start {
+    fn default() -> Self {
+        Self {
+            settle_steps: 0,
+            damping: 0.0,
+        }
+    }
+}
+
+/// Outputs.
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Output {
+    /// Steps between frames sent to sinks (0: none).
+    #[serde(default)]
+    pub interval: usize,
+}
