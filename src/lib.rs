@@ -17,3 +17,4 @@ pub mod scene;
 pub mod io;
 pub mod run;
 pub mod analysis;
+pub mod figures;
