@@ -1,0 +1,241 @@
+//! User-written wall expressions `f(x, y[, z], params...)`, compiled once with `exmex`.
+//!
+//! Gradients are symbolic (`exmex` feature `partial`) where `exmex` can differentiate the
+//! expression; for operators without a derivative (`abs`, `min`, `max`, `atan2`, `floor`,
+//! ...) and wherever the symbolic derivative is not finite, a central difference is used.
+
+use exmex::prelude::*;
+use exmex::FlatEx;
+
+use super::params::Params;
+use super::Vector;
+
+/// What one positional `exmex` variable stands for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Slot {
+    Coord(usize),
+    Param(usize),
+}
+
+/// How the derivative with respect to one coordinate is obtained.
+#[derive(Clone, Debug)]
+enum Partial {
+    /// The expression does not mention this coordinate.
+    Zero,
+    Symbolic(FlatEx<f64>),
+    Numeric,
+}
+
+/// A compiled expression field. Its sign convention is whatever the user wrote; walls
+/// expect `f > 0` inside the fluid. It is not, in general, a distance function.
+#[derive(Clone, Debug)]
+pub struct Expr<const D: usize> {
+    text: String,
+    f: FlatEx<f64>,
+    slots: Vec<Slot>,
+    partials: Vec<Partial>,
+}
+
+/// Why an expression could not be compiled.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ExprError {
+    #[error("cannot parse expression `{text}`: {message}")]
+    Parse { text: String, message: String },
+    #[error("unknown variable `{name}` in expression `{text}` (coordinates: {coords}; parameters: {known})")]
+    UnknownVariable {
+        name: String,
+        text: String,
+        coords: String,
+        known: String,
+    },
+}
+
+const COORDS: [&str; 3] = ["x", "y", "z"];
+
+impl<const D: usize> Expr<D> {
+    /// Parse `text`, resolve its variables to coordinates (`x`, `y`, and `z` in 3D) or
+    /// parameters of `params`, and prepare the partial derivatives.
+    pub fn new(text: &str, params: &Params) -> Result<Self, ExprError> {
+        let f = exmex::parse::<f64>(text).map_err(|e| ExprError::Parse {
+            text: text.to_string(),
+            message: e.to_string(),
+        })?;
+        let coords = &COORDS[..D.min(3)];
+        let mut slots = Vec::new();
+        for name in f.var_names() {
+            let slot = if let Some(k) = coords.iter().position(|c| c == name) {
+                Slot::Coord(k)
+            } else if let Some(i) = params.index(name) {
+                Slot::Param(i)
+            } else {
+                return Err(ExprError::UnknownVariable {
+                    name: name.clone(),
+                    text: text.to_string(),
+                    coords: coords.join(", "),
+                    known: params.known(),
+                });
+            };
+            slots.push(slot);
+        }
+        let partials = (0..D)
+            .map(|k| match slots.iter().position(|s| *s == Slot::Coord(k)) {
+                None => Partial::Zero,
+                Some(var) => match f.clone().partial(var) {
+                    Ok(df) => Partial::Symbolic(df),
+                    Err(_) => Partial::Numeric,
+                },
+            })
+            .collect();
+        Ok(Self {
+            text: text.to_string(),
+            f,
+            slots,
+            partials,
+        })
+    }
+
+    /// The source text.
+    pub fn text(&self) -> &str {
+        &self.text
+    }
+
+    /// Indices of the parameters the expression reads.
+    pub fn param_indices(&self) -> impl Iterator<Item = usize> + '_ {
+        self.slots.iter().filter_map(|s| match s {
+            Slot::Param(i) => Some(*i),
+            Slot::Coord(_) => None,
+        })
+    }
+
+    fn fill(&self, x: &Vector<D>, params: &[f64], vars: &mut [f64]) {
+        for (v, slot) in vars.iter_mut().zip(&self.slots) {
+            *v = match *slot {
+                Slot::Coord(k) => x[k],
+                Slot::Param(i) => params[i],
+            };
+        }
+    }
+
+    fn run(ex: &FlatEx<f64>, vars: &[f64]) -> f64 {
+        ex.eval(vars).unwrap_or(f64::NAN)
+    }
+
+    /// Value and gradient at `x` with the given parameter values.
+    pub fn eval(&self, x: &Vector<D>, params: &[f64]) -> (f64, Vector<D>) {
+        let n = self.slots.len();
+        let mut stack = [0.0; 16];
+        let mut heap = Vec::new();
+        let vars: &mut [f64] = if n <= stack.len() {
+            &mut stack[..n]
+        } else {
+            heap.resize(n, 0.0);
+            &mut heap
+        };
+        self.fill(x, params, vars);
+        let value = Self::run(&self.f, vars);
+        let mut grad = Vector::<D>::zeros();
+        for (k, partial) in self.partials.iter().enumerate() {
+            grad[k] = match partial {
+                Partial::Zero => 0.0,
+                Partial::Symbolic(df) => {
+                    let g = Self::run(df, vars);
+                    if g.is_finite() {
+                        g
+                    } else {
+                        self.central_difference(x, params, k, vars)
+                    }
+                }
+                Partial::Numeric => self.central_difference(x, params, k, vars),
+            };
+        }
+        (value, grad)
+    }
+
+    /// `(f(x + h e_k) - f(x - h e_k)) / 2h`; leaves `vars` filled for `x`.
+    fn central_difference(&self, x: &Vector<D>, params: &[f64], k: usize, vars: &mut [f64]) -> f64 {
+        let h = 1e-6 * x[k].abs().max(1.0);
+        let mut xs = *x;
+        xs[k] = x[k] + h;
+        let hi = xs[k];
+        self.fill(&xs, params, vars);
+        let f_hi = Self::run(&self.f, vars);
+        xs[k] = x[k] - h;
+        let lo = xs[k];
+        self.fill(&xs, params, vars);
+        let f_lo = Self::run(&self.f, vars);
+        self.fill(x, params, vars);
+        (f_hi - f_lo) / (hi - lo)
+    }
+}
+
+impl<const D: usize> PartialEq for Expr<D> {
+    fn eq(&self, other: &Self) -> bool {
+        self.text == other.text && self.slots == other.slots
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::vector;
+
+    fn params() -> Params {
+        Params::new().with("radius", 0.5).unwrap().with("a", 2.0).unwrap()
+    }
+
+    fn check_fd<const D: usize>(e: &Expr<D>, x: Vector<D>, p: &[f64]) {
+        let (_, g) = e.eval(&x, p);
+        for k in 0..D {
+            let h = 1e-5;
+            let mut xp = x;
+            xp[k] += h;
+            let mut xm = x;
+            xm[k] -= h;
+            let fd = (e.eval(&xp, p).0 - e.eval(&xm, p).0) / (2.0 * h);
+            assert!((fd - g[k]).abs() < 1e-6, "{} d/dx{k}: {} vs {fd}", e.text(), g[k]);
+        }
+    }
+
+    #[test]
+    fn circle_expression() {
+        let p = params();
+        let e = Expr::<2>::new("radius^2 - x^2 - y^2", &p).unwrap();
+        let (f, g) = e.eval(&vector![-0.3, 0.2], p.values());
+        assert!((f - (0.25 - 0.09 - 0.04)).abs() < 1e-14);
+        assert!((g - vector![0.6, -0.4]).norm() < 1e-12, "{g}");
+        check_fd(&e, vector![-0.3, 0.2], p.values());
+        // parameters are read at evaluation time
+        let (f, _) = e.eval(&vector![0.0, 0.0], &[1.0, 2.0]);
+        assert!((f - 1.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn gradients_3d_and_fallbacks() {
+        let p = params();
+        let x = vector![0.3, -0.7, 1.1];
+        for text in [
+            "a*sin(x)*cos(y) - z^3 + radius",
+            "exp(-x^2) * y + z / a",
+            "abs(x) + max(y, z) - radius",
+            "atan2(y, x) - z",
+            "sqrt(x^2 + y^2) - radius",
+        ] {
+            let e = Expr::<3>::new(text, &p).unwrap();
+            check_fd(&e, x, p.values());
+        }
+        // no coordinate at all
+        let e = Expr::<3>::new("a - radius", &p).unwrap();
+        assert_eq!(e.eval(&x, p.values()), (1.5, Vector::<3>::zeros()));
+    }
+
+    #[test]
+    fn errors() {
+        let p = params();
+        let e = Expr::<2>::new("radus^2 - x^2", &p).unwrap_err();
+        assert!(e.to_string().contains("`radus`"), "{e}");
+        let e = Expr::<2>::new("radius - z", &p).unwrap_err();
+        assert!(matches!(e, ExprError::UnknownVariable { ref name, .. } if name == "z"));
+        let e = Expr::<2>::new("x + (y", &p).unwrap_err();
+        assert!(matches!(e, ExprError::Parse { .. }), "{e}");
+    }
+}

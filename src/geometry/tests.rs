@@ -1,0 +1,1 @@
+//! Tests across the module: CSG, transforms, walls, specs.

@@ -1,0 +1,60 @@
+//! A wall: a [`Shape`] together with the [`Params`] it reads.
+
+use super::error::{GeometryError, GeometryErrorKind};
+use super::params::{ParamError, Params};
+use super::shape::Shape;
+use super::{Aabb, ImplicitField, Vector};
+
+/// An implicit wall `f(x)` with named, changeable parameters: `f > 0` inside the fluid
+/// domain, `f < 0` outside (in the wall), `f = 0` on the wall surface.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Wall<const D: usize> {
+    shape: Shape<D>,
+    params: Params,
+}
+
+impl<const D: usize> Wall<D> {
+    /// Fails if `D` is not 2 or 3 or the shape refers to a parameter index `params` lacks.
+    pub fn new(shape: Shape<D>, params: Params) -> Result<Self, GeometryError> {
+        if !(2..=3).contains(&D) {
+            return Err(GeometryError::new("wall", GeometryErrorKind::Dimension(D)));
+        }
+        if let Some(i) = shape.param_refs().into_iter().find(|&i| i >= params.len()) {
+            return Err(GeometryError::invalid(
+                "wall.shape",
+                format!("parameter index {i} out of bounds ({} parameters)", params.len()),
+            ));
+        }
+        Ok(Self { shape, params })
+    }
+
+    pub fn shape(&self) -> &Shape<D> {
+        &self.shape
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// Change a parameter (see [`Params::set`]); bumps [`revision`](Wall::revision).
+    pub fn set_param(&mut self, name: &str, value: f64) -> Result<(), ParamError> {
+        self.params.set(name, value)
+    }
+
+    /// Counter bumped on every successful parameter change.
+    pub fn revision(&self) -> u64 {
+        self.params.revision()
+    }
+
+    /// A conservative box around the fluid region `f > 0`, `None` when that region is
+    /// unbounded or no bound is known (half-spaces, complements, expressions).
+    pub fn bounds(&self) -> Option<Aabb<D>> {
+        self.shape.bounds(self.params.values(), 0.0)
+    }
+}
+
+impl<const D: usize> ImplicitField<D> for Wall<D> {
+    fn eval(&self, x: &Vector<D>) -> (f64, Vector<D>) {
+        self.shape.eval(x, self.params.values())
+    }
+}
