@@ -1,0 +1,194 @@
+//! Repulsion relaxation of sampled particles, after the sampling stage of
+//! H. Schechter & R. Bridson, "Ghost SPH for animating water", ACM Trans. Graph. 31(4)
+//! (SIGGRAPH 2012), Sec. 4: Poisson disk samples of the boundary and of the ghost
+//! (air / solid) layer are relaxed by a few iterations of mutual repulsion, re-projecting
+//! boundary samples onto the surface after every step, so that their spacing becomes as
+//! regular as the fluid particles'.
+//!
+//! One iteration (Jacobi: all displacements from the same state, so the result does not
+//! depend on the thread count):
+//!
+//! ```text
+//! dx_i = s * l * sum_{j : r_ij < h} (x_i - x_j) / r_ij * (1 - r_ij / h)^2,   |dx_i| <= c * l
+//! ```
+//!
+//! with support `h = support * l` (default `1.5 l`, beyond the nearest-neighbour distance
+//! of a packing at density `1 / l^m`, short of the second shell), strength `s` (default
+//! 0.25) and cap `c` (default 0.2). The sample count is kept, so the equilibrium is the
+//! most even arrangement at the density fixed by the count.
+//!
+//! * Surface ([`relax_surface`]): the displacement's normal component is removed, the moved
+//!   sample is projected back onto `f = 0`, and neighbours with opposite normals (the other
+//!   side of a thin wall) are ignored. A move that fails to project or leaves the region is
+//!   rejected (the sample stays).
+//! * Volume ([`relax_volume`]): the surface samples are fixed repellers. A sample that
+//!   crosses to `f >= 0` is reflected through the wall's tangent plane (`x - 2 d n`); one that
+//!   drifts past the band (`d > T`) is pulled back along the normal to `d = T`; coordinates
+//!   are clamped to the region. If the corrected position is still outside the band the move
+//!   is rejected. Hence no sample is ever removed and every sample stays in the band
+//!   `{f < 0, d <= T}`.
+
+use rayon::prelude::*;
+
+use super::grid::PointGrid;
+use super::poisson_disk::in_band;
+use crate::geometry::{Aabb, ImplicitField, Vector};
+
+/// Iteration count and strength of the repulsion (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RelaxParams {
+    pub iterations: usize,
+    /// `s`: displacement per unit kernel sum, in units of the spacing.
+    pub strength: f64,
+    /// `c`: largest displacement per iteration, in units of the spacing.
+    pub cap: f64,
+    /// `h / l`: kernel support in units of the spacing.
+    pub support: f64,
+}
+
+impl RelaxParams {
+    pub fn new(iterations: usize) -> Self {
+        Self {
+            iterations,
+            strength: 0.25,
+            cap: 0.2,
+            support: 1.5,
+        }
+    }
+}
+
+const PROJECT_TOL: f64 = 1e-9;
+const PROJECT_ITER: usize = 40;
+
+fn repulsion<const D: usize>(
+    i: usize,
+    x: &Vector<D>,
+    moving: &[Vector<D>],
+    moving_grid: &PointGrid<D>,
+    fixed: &[Vector<D>],
+    fixed_grid: Option<&PointGrid<D>>,
+    h: f64,
+    mut keep: impl FnMut(usize) -> bool,
+) -> Vector<D> {
+    let tiny = 1e-12 * h;
+    let mut acc = Vector::<D>::zeros();
+    moving_grid.for_each_within(moving, x, h, |j, d2| {
+        let r = d2.sqrt();
+        if j != i && r > tiny && keep(j) {
+            acc += (x - moving[j]) * ((1.0 - r / h).powi(2) / r);
+        }
+    });
+    if let Some(g) = fixed_grid {
+        g.for_each_within(fixed, x, h, |j, d2| {
+            let r = d2.sqrt();
+            if r > tiny {
+                acc += (x - fixed[j]) * ((1.0 - r / h).powi(2) / r);
+            }
+        });
+    }
+    acc
+}
+
+fn capped<const D: usize>(mut dx: Vector<D>, cap: f64) -> Vector<D> {
+    let n = dx.norm();
+    if n > cap {
+        dx *= cap / n;
+    }
+    dx
+}
+
+/// Relaxes surface samples towards spacing `spacing`, keeping them on `f = 0` in `region`.
+pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
+    wall: &F,
+    region: &Aabb<D>,
+    points: &[Vector<D>],
+    spacing: f64,
+    params: &RelaxParams,
+) -> Vec<Vector<D>> {
+    let h = params.support * spacing;
+    let cap = params.cap * spacing;
+    let tol = PROJECT_TOL * spacing;
+    let mut pts = points.to_vec();
+    for _ in 0..params.iterations {
+        let grid = PointGrid::from_points(h, &pts);
+        let normals: Vec<Vector<D>> = pts.par_iter().map(|p| wall.distance_normal(p).1).collect();
+        pts = (0..pts.len())
+            .into_par_iter()
+            .map(|i| {
+                let x = pts[i];
+                let n = normals[i];
+                let mut dx = repulsion(i, &x, &pts, &grid, &[], None, h, |j| {
+                    normals[j].dot(&n) > 0.0
+                }) * (params.strength * spacing);
+                dx -= n * n.dot(&dx);
+                let dx = capped(dx, cap);
+                match wall.project(&(x + dx), tol, PROJECT_ITER) {
+                    Some(q) if region.contains(&q) => q,
+                    _ => x,
+                }
+            })
+            .collect();
+    }
+    pts
+}
+
+/// Pulls `x` back into the band, or `None` if that fails (see the module docs).
+fn constrain<const D: usize, F: ImplicitField<D>>(
+    wall: &F,
+    region: &Aabb<D>,
+    thickness: f64,
+    mut x: Vector<D>,
+) -> Option<Vector<D>> {
+    for _ in 0..4 {
+        for d in 0..D {
+            x[d] = x[d].clamp(region.min[d], region.max[d]);
+        }
+        let (f, g) = wall.eval(&x);
+        let gn = g.norm();
+        if gn == 0.0 || !gn.is_finite() {
+            return None;
+        }
+        let n = g / gn;
+        let d = f.abs() / gn;
+        if f >= 0.0 {
+            // Crossed into the fluid: mirror through the tangent plane (plus a hair).
+            x -= n * (2.0 * d + 1e-9 * thickness);
+        } else if d > thickness {
+            x += n * (d - thickness) * (1.0 + 1e-9);
+        } else if region.contains(&x) {
+            return Some(x);
+        }
+    }
+    in_band(wall, region, thickness, &x).then_some(x)
+}
+
+/// Relaxes volume samples in the band `{f < 0, d <= thickness}` with the surface samples
+/// `fixed` held in place.
+pub fn relax_volume<const D: usize, F: ImplicitField<D>>(
+    wall: &F,
+    region: &Aabb<D>,
+    fixed: &[Vector<D>],
+    points: &[Vector<D>],
+    spacing: f64,
+    thickness: f64,
+    params: &RelaxParams,
+) -> Vec<Vector<D>> {
+    let h = params.support * spacing;
+    let cap = params.cap * spacing;
+    let fixed_grid = PointGrid::from_points(h, fixed);
+    let mut pts = points.to_vec();
+    for _ in 0..params.iterations {
+        let grid = PointGrid::from_points(h, &pts);
+        pts = (0..pts.len())
+            .into_par_iter()
+            .map(|i| {
+                let x = pts[i];
+                let dx = repulsion(i, &x, &pts, &grid, fixed, Some(&fixed_grid), h, |_| true)
+                    * (params.strength * spacing);
+                let dx = capped(dx, cap);
+                constrain(wall, region, thickness, x + dx).unwrap_or(x)
+            })
+            .collect();
+    }
+    pts
+}
