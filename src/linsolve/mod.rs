@@ -1,1 +1,343 @@
 //! Sparse linear solvers for the pressure Poisson equation.
+//!
+//! The PPE matrix is symmetric positive definite, assembled fresh each step in
+//! [`CsrMatrix`] (full symmetric pattern) and solved by [`PpeSolver::solve`]:
+//!
+//! * [`Method::Cg`]: hand-written preconditioned conjugate gradient over the CSR arrays,
+//!   with [`Preconditioner::Jacobi`], [`Preconditioner::Ic0`] (incomplete Cholesky with
+//!   zero fill, see [`Ic0`]) or none. Above [`SolverParams::parallel_threshold`] unknowns
+//!   the SpMV and vector kernels run on rayon; every reduction uses fixed chunks added in
+//!   order, so the result is bit-identical for any number of threads.
+//! * [`Method::Cholesky`]: faer's sparse `L L^T` (AMD ordering), the symbolic analysis
+//!   cached while the pattern does not change.
+//!
+//! faer's own `matrix_free::conjugate_gradient` is available as [`faer_cg`] for
+//! comparison (see `benches/linsolve.rs`); it is slower per iteration for a single right
+//! hand side (block-CG bookkeeping and no fused kernels), so the hand-written PCG is the
+//! production path.
+
+mod csr;
+mod faer_backend;
+mod ic0;
+#[doc(hidden)]
+pub mod testgen;
+
+pub use csr::CsrMatrix;
+pub use faer_backend::{faer_cg, FaerCgResult};
+pub use ic0::Ic0;
+
+use csr::{dot, residual, spmv_dot, update_p, update_xr};
+
+/// Preconditioner for [`Method::Cg`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preconditioner {
+    /// Diagonal scaling.
+    Jacobi,
+    /// Incomplete Cholesky with zero fill-in.
+    #[default]
+    Ic0,
+    /// Plain CG.
+    None,
+}
+
+/// Linear solver method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Preconditioned conjugate gradient.
+    #[default]
+    Cg,
+    /// Sparse direct `L L^T` (faer).
+    Cholesky,
+}
+
+/// Solver settings.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct SolverParams {
+    pub method: Method,
+    pub preconditioner: Preconditioner,
+    /// Relative residual target `||b - A x|| / ||b||`.
+    pub tolerance: f64,
+    pub max_iterations: usize,
+    /// Use rayon for the CG kernels (and faer's parallelism for Cholesky) when
+    /// `n > parallel_threshold`. `usize::MAX` disables threading.
+    pub parallel_threshold: usize,
+}
+
+impl Default for SolverParams {
+    fn default() -> Self {
+        Self {
+            method: Method::Cg,
+            preconditioner: Preconditioner::Ic0,
+            tolerance: 1e-8,
+            max_iterations: 2000,
+            parallel_threshold: 20_000,
+        }
+    }
+}
+
+/// Outcome of a successful solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolveInfo {
+    /// CG iterations (0 for Cholesky or when the start already satisfies the tolerance).
+    pub iterations: usize,
+    /// Final relative residual `||b - A x|| / ||b||` (recomputed from `x`, not the
+    /// recursive CG residual).
+    pub residual: f64,
+    pub converged: bool,
+}
+
+/// Solver failure.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    /// Iteration limit reached; `x` holds the last iterate (the CG iterate with the
+    /// smallest A-norm error so far), whose relative residual is `residual`.
+    #[error("PPE solver did not converge: {iterations} iterations, relative residual {residual:e}")]
+    NotConverged { iterations: usize, residual: f64 },
+    /// NaN or infinity in the matrix, right-hand side or warm start (`x` untouched).
+    #[error("non-finite value in PPE matrix, right-hand side or initial guess")]
+    NonFinite,
+    /// Non-positive curvature or pivot detected.
+    #[error("PPE matrix is not positive definite")]
+    NotPositiveDefinite,
+    /// Row `row` has no (or a non-positive) diagonal entry.
+    #[error("PPE matrix row {row} has no positive diagonal entry")]
+    BadDiagonal { row: usize },
+    /// Matrix structure or vector lengths inconsistent.
+    #[error("dimension mismatch: {0}")]
+    DimensionMismatch(String),
+    /// Error reported by the sparse factorisation.
+    #[error("sparse factorization failed: {0}")]
+    Factorization(String),
+    #[error("out of memory")]
+    OutOfMemory,
+}
+
+/// PPE solver with scratch buffers reused across calls.
+#[derive(Default)]
+pub struct PpeSolver {
+    r: Vec<f64>,
+    z: Vec<f64>,
+    p: Vec<f64>,
+    q: Vec<f64>,
+    inv_diag: Vec<f64>,
+    ic0: Ic0,
+    cholesky: faer_backend::CholeskyCache,
+}
+
+impl PpeSolver {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Solves `A x = b`; `x` is the warm start on input and the solution on output.
+    pub fn solve(
+        &mut self,
+        a: &CsrMatrix,
+        b: &[f64],
+        x: &mut [f64],
+        params: &SolverParams,
+    ) -> Result<SolveInfo, SolveError> {
+        let n = a.n;
+        if !a.is_complete() {
+            return Err(SolveError::DimensionMismatch(format!(
+                "CSR structure incomplete or inconsistent (n = {n}, rows pushed = {})",
+                a.rows_pushed()
+            )));
+        }
+        if b.len() != n || x.len() != n {
+            return Err(SolveError::DimensionMismatch(format!(
+                "n = {n}, b.len() = {}, x.len() = {}",
+                b.len(),
+                x.len()
+            )));
+        }
+        if !all_finite(&a.val) || !all_finite(b) || !all_finite(x) {
+            return Err(SolveError::NonFinite);
+        }
+        let parallel = n > params.parallel_threshold && rayon::current_num_threads() > 1;
+        let bnorm = dot(b, b, parallel).sqrt();
+        if bnorm == 0.0 {
+            x.fill(0.0);
+            return Ok(SolveInfo {
+                iterations: 0,
+                residual: 0.0,
+                converged: true,
+            });
+        }
+        // Diagonal (validated for every method; Jacobi uses its inverse).
+        self.inv_diag.resize(n, 0.0);
+        for i in 0..n {
+            let d = a.diagonal_entry(i);
+            if !(d > 0.0) {
+                return Err(SolveError::BadDiagonal { row: i });
+            }
+            self.inv_diag[i] = 1.0 / d;
+        }
+        match params.method {
+            Method::Cholesky => {
+                let par = if parallel {
+                    faer::Par::rayon(0)
+                } else {
+                    faer::Par::Seq
+                };
+                let mut sol = std::mem::take(&mut self.q);
+                sol.resize(n, 0.0);
+                let res = self.cholesky.solve(a, b, &mut sol, par);
+                if res.is_ok() {
+                    x.copy_from_slice(&sol);
+                }
+                self.q = sol;
+                res?;
+                self.r.resize(n, 0.0);
+                let rel = residual(a, b, x, &mut self.r, parallel).sqrt() / bnorm;
+                if !rel.is_finite() {
+                    return Err(SolveError::NonFinite);
+                }
+                Ok(SolveInfo {
+                    iterations: 0,
+                    residual: rel,
+                    converged: true,
+                })
+            }
+            Method::Cg => self.pcg(a, b, x, params, bnorm, parallel),
+        }
+    }
+
+    /// Preconditioned CG. The loop tests the recursive residual; on apparent convergence
+    /// the true residual is recomputed and, if it is still above the tolerance, CG
+    /// restarts from it.
+    fn pcg(
+        &mut self,
+        a: &CsrMatrix,
+        b: &[f64],
+        x: &mut [f64],
+        params: &SolverParams,
+        bnorm: f64,
+        parallel: bool,
+    ) -> Result<SolveInfo, SolveError> {
+        let n = a.n;
+        let tol_abs = params.tolerance * bnorm;
+        for v in [&mut self.r, &mut self.z, &mut self.p, &mut self.q] {
+            v.resize(n, 0.0);
+        }
+        let pre = params.preconditioner;
+        if pre == Preconditioner::Ic0 && !self.ic0.factor(a) {
+            return Err(SolveError::NotPositiveDefinite);
+        }
+        let Self {
+            r,
+            z,
+            p,
+            q,
+            inv_diag,
+            ic0,
+            ..
+        } = self;
+
+        // z = M^{-1} r, returns r . z
+        let precondition = |r: &[f64], z: &mut [f64]| -> f64 {
+            match pre {
+                Preconditioner::Jacobi => {
+                    for ((zi, &ri), &di) in z.iter_mut().zip(r).zip(inv_diag.iter()) {
+                        *zi = ri * di;
+                    }
+                    dot(r, z, parallel)
+                }
+                Preconditioner::Ic0 => {
+                    ic0.apply(r, z);
+                    dot(r, z, parallel)
+                }
+                Preconditioner::None => {
+                    z.copy_from_slice(r);
+                    dot(r, r, parallel)
+                }
+            }
+        };
+
+        let mut rr = residual(a, b, x, r, parallel);
+        let mut rr_is_true = true;
+        let mut iterations = 0usize;
+        'outer: loop {
+            if rr.sqrt() <= tol_abs {
+                break 'outer;
+            }
+            if iterations >= params.max_iterations {
+                break 'outer;
+            }
+            // (re)start
+            let mut rz = precondition(r, z);
+            p.copy_from_slice(z);
+            loop {
+                let pq = spmv_dot(a, p, q, parallel);
+                if !pq.is_finite() {
+                    return Err(SolveError::NonFinite);
+                }
+                if pq <= 0.0 || rz <= 0.0 {
+                    return Err(SolveError::NotPositiveDefinite);
+                }
+                let alpha = rz / pq;
+                let (rr_new, rz_jac) = match pre {
+                    Preconditioner::Jacobi => {
+                        update_xr(alpha, x, r, p, q, Some((&inv_diag[..], &mut z[..])), parallel)
+                    }
+                    _ => update_xr(alpha, x, r, p, q, None, parallel),
+                };
+                iterations += 1;
+                rr = rr_new;
+                rr_is_true = false;
+                if rr.sqrt() <= tol_abs {
+                    // verify with the true residual
+                    rr = residual(a, b, x, r, parallel);
+                    rr_is_true = true;
+                    continue 'outer;
+                }
+                if iterations >= params.max_iterations {
+                    break 'outer;
+                }
+                let rz_new = match pre {
+                    Preconditioner::Jacobi => rz_jac,
+                    Preconditioner::None => rr,
+                    Preconditioner::Ic0 => {
+                        ic0.apply(r, z);
+                        dot(r, z, parallel)
+                    }
+                };
+                let beta = rz_new / rz;
+                rz = rz_new;
+                let zsrc: &[f64] = if pre == Preconditioner::None { r } else { z };
+                update_p(beta, p, zsrc, parallel);
+            }
+        }
+        // final, true residual
+        if !rr_is_true {
+            rr = residual(a, b, x, r, parallel);
+        }
+        let rel = rr.sqrt() / bnorm;
+        if !rel.is_finite() {
+            return Err(SolveError::NonFinite);
+        }
+        if rel <= params.tolerance {
+            Ok(SolveInfo {
+                iterations,
+                residual: rel,
+                converged: true,
+            })
+        } else {
+            Err(SolveError::NotConverged {
+                iterations,
+                residual: rel,
+            })
+        }
+    }
+}
+
+fn all_finite(v: &[f64]) -> bool {
+    // sum-of-products trick is not NaN-safe for overflow; a plain scan is cheap enough
+    v.iter().all(|x| x.is_finite())
+}
+
+#[cfg(test)]
+mod tests;

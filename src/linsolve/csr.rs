@@ -1,0 +1,370 @@
+//! Compressed-sparse-row matrix with reusable storage, plus the vector kernels used by PCG.
+//!
+//! All reductions (dot products, norms) are computed over fixed-size chunks of
+//! [`CHUNK`] entries whose partial sums are added in chunk order, so the result is
+//! bit-identical whether the kernel runs sequentially or on any number of rayon threads.
+
+use rayon::prelude::*;
+
+/// Number of vector entries per reduction chunk (also the rayon work unit).
+pub(crate) const CHUNK: usize = 2048;
+
+/// Compressed sparse rows, full symmetric pattern, diagonal entry present in every row.
+///
+/// Entries within a row may be in any order; a column must not appear twice in a row.
+/// The storage is meant to be reused across time steps: call [`CsrMatrix::clear`] and
+/// push the new rows; the vectors keep their capacity.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CsrMatrix {
+    /// Number of rows (and columns).
+    pub n: usize,
+    /// `row_ptr[i]..row_ptr[i + 1]` is the range of row `i` in `col`/`val`; length `n + 1`
+    /// once all rows are pushed.
+    pub row_ptr: Vec<usize>,
+    /// Column index of each stored entry.
+    pub col: Vec<usize>,
+    /// Value of each stored entry.
+    pub val: Vec<f64>,
+}
+
+impl CsrMatrix {
+    /// An empty matrix of dimension `n` (rows are added with [`CsrMatrix::push_row`]).
+    pub fn new(n: usize) -> Self {
+        let mut row_ptr = Vec::with_capacity(n + 1);
+        row_ptr.push(0);
+        Self {
+            n,
+            row_ptr,
+            col: Vec::new(),
+            val: Vec::new(),
+        }
+    }
+
+    /// An empty matrix of dimension `n` with room for `nnz` entries.
+    pub fn with_capacity(n: usize, nnz: usize) -> Self {
+        let mut m = Self::new(n);
+        m.col.reserve(nnz);
+        m.val.reserve(nnz);
+        m
+    }
+
+    /// Removes all rows, keeping the allocations (the dimension `n` is unchanged).
+    pub fn clear(&mut self) {
+        self.row_ptr.clear();
+        self.row_ptr.push(0);
+        self.col.clear();
+        self.val.clear();
+    }
+
+    /// Removes all rows and sets a new dimension, keeping the allocations.
+    pub fn reset(&mut self, n: usize) {
+        self.clear();
+        self.n = n;
+    }
+
+    /// Number of rows pushed so far.
+    pub fn rows_pushed(&self) -> usize {
+        self.row_ptr.len().saturating_sub(1)
+    }
+
+    /// Number of stored entries.
+    pub fn nnz(&self) -> usize {
+        self.col.len()
+    }
+
+    /// Appends the next row, given as `(column, value)` pairs in any order.
+    pub fn push_row(&mut self, cols_vals: impl Iterator<Item = (usize, f64)>) {
+        if self.row_ptr.is_empty() {
+            self.row_ptr.push(0);
+        }
+        for (c, v) in cols_vals {
+            debug_assert!(c < self.n, "column {c} out of range (n = {})", self.n);
+            self.col.push(c);
+            self.val.push(v);
+        }
+        self.row_ptr.push(self.col.len());
+    }
+
+    /// Checks the structural invariants: `n` rows pushed, columns in range.
+    pub fn is_complete(&self) -> bool {
+        self.row_ptr.len() == self.n + 1
+            && self.row_ptr.first() == Some(&0)
+            && self.row_ptr.last() == Some(&self.col.len())
+            && self.col.len() == self.val.len()
+            && self.col.iter().all(|&c| c < self.n)
+    }
+
+    /// `y = A x` (sequential).
+    pub fn mul_vec(&self, x: &[f64], y: &mut [f64]) {
+        assert_eq!(x.len(), self.n);
+        assert_eq!(y.len(), self.n);
+        spmv_rows(self, 0, x, y);
+    }
+
+    /// `y = A x`, split over rayon threads when `parallel` (identical result either way).
+    pub fn mul_vec_par(&self, x: &[f64], y: &mut [f64], parallel: bool) {
+        assert_eq!(x.len(), self.n);
+        assert_eq!(y.len(), self.n);
+        if parallel {
+            y.par_chunks_mut(CHUNK)
+                .enumerate()
+                .for_each(|(c, yc)| spmv_rows(self, c * CHUNK, x, yc));
+        } else {
+            spmv_rows(self, 0, x, y);
+        }
+    }
+
+    /// The diagonal entries (0 where a row has no diagonal entry).
+    pub fn diagonal(&self) -> Vec<f64> {
+        let mut d = vec![0.0; self.n];
+        for (i, di) in d.iter_mut().enumerate() {
+            let (s, e) = (self.row_ptr[i], self.row_ptr[i + 1]);
+            if let Some(k) = self.col[s..e].iter().position(|&c| c == i) {
+                *di = self.val[s + k];
+            }
+        }
+        d
+    }
+
+    /// The diagonal entry of row `i` (0 if absent).
+    pub fn diagonal_entry(&self, i: usize) -> f64 {
+        let (s, e) = (self.row_ptr[i], self.row_ptr[i + 1]);
+        self.col[s..e]
+            .iter()
+            .position(|&c| c == i)
+            .map_or(0.0, |k| self.val[s + k])
+    }
+
+    /// Dense copy (row-major `n * n`), for tests and tiny systems.
+    pub fn to_dense(&self) -> Vec<f64> {
+        let n = self.n;
+        let mut d = vec![0.0; n * n];
+        for i in 0..n {
+            for k in self.row_ptr[i]..self.row_ptr[i + 1] {
+                d[i * n + self.col[k]] += self.val[k];
+            }
+        }
+        d
+    }
+}
+
+/// Sparse row dot product `sum_k val[k] * x[col[k]]` over one row, 4 accumulators.
+#[inline(always)]
+fn row_dot(cols: &[usize], vals: &[f64], x: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let mut cc = cols.chunks_exact(4);
+    let mut vc = vals.chunks_exact(4);
+    for (c, v) in (&mut cc).zip(&mut vc) {
+        acc[0] += v[0] * x[c[0]];
+        acc[1] += v[1] * x[c[1]];
+        acc[2] += v[2] * x[c[2]];
+        acc[3] += v[3] * x[c[3]];
+    }
+    for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
+        acc[0] += v * x[c];
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// `y[i - first] = (A x)_i` for rows `first .. first + y.len()`.
+#[inline]
+fn spmv_rows(a: &CsrMatrix, first: usize, x: &[f64], y: &mut [f64]) {
+    let rp = &a.row_ptr[first..first + y.len() + 1];
+    for (i, yi) in y.iter_mut().enumerate() {
+        let (s, e) = (rp[i], rp[i + 1]);
+        *yi = row_dot(&a.col[s..e], &a.val[s..e], x);
+    }
+}
+
+/// `q = A p` and returns `p . q`, deterministic for any thread count.
+pub(crate) fn spmv_dot(a: &CsrMatrix, p: &[f64], q: &mut [f64], parallel: bool) -> f64 {
+    let chunk = |c: usize, qc: &mut [f64]| -> f64 {
+        let first = c * CHUNK;
+        spmv_rows(a, first, p, qc);
+        dot_seq(&p[first..first + qc.len()], qc)
+    };
+    if parallel {
+        let partial: Vec<f64> = q
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .map(|(c, qc)| chunk(c, qc))
+            .collect();
+        partial.iter().sum()
+    } else {
+        q.chunks_mut(CHUNK)
+            .enumerate()
+            .map(|(c, qc)| chunk(c, qc))
+            .fold(0.0, |s, v| s + v)
+    }
+}
+
+/// Plain dot product over one chunk, 4 accumulators (fixed association order).
+#[inline(always)]
+pub(crate) fn dot_seq(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let mut ac = a.chunks_exact(4);
+    let mut bc = b.chunks_exact(4);
+    for (x, y) in (&mut ac).zip(&mut bc) {
+        acc[0] += x[0] * y[0];
+        acc[1] += x[1] * y[1];
+        acc[2] += x[2] * y[2];
+        acc[3] += x[3] * y[3];
+    }
+    for (x, y) in ac.remainder().iter().zip(bc.remainder()) {
+        acc[0] += x * y;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// Chunked dot product, deterministic for any thread count.
+pub(crate) fn dot(a: &[f64], b: &[f64], parallel: bool) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
+    if parallel {
+        let partial: Vec<f64> = a
+            .par_chunks(CHUNK)
+            .zip(b.par_chunks(CHUNK))
+            .map(|(x, y)| dot_seq(x, y))
+            .collect();
+        partial.iter().sum()
+    } else {
+        a.chunks(CHUNK)
+            .zip(b.chunks(CHUNK))
+            .map(|(x, y)| dot_seq(x, y))
+            .fold(0.0, |s, v| s + v)
+    }
+}
+
+/// `r = b - A x`, returns `r . r`.
+pub(crate) fn residual(a: &CsrMatrix, b: &[f64], x: &[f64], r: &mut [f64], parallel: bool) -> f64 {
+    let chunk = |c: usize, rc: &mut [f64]| -> f64 {
+        let first = c * CHUNK;
+        spmv_rows(a, first, x, rc);
+        let bc = &b[first..first + rc.len()];
+        for (ri, &bi) in rc.iter_mut().zip(bc) {
+            *ri = bi - *ri;
+        }
+        dot_seq(rc, rc)
+    };
+    if parallel {
+        let partial: Vec<f64> = r
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .map(|(c, rc)| chunk(c, rc))
+            .collect();
+        partial.iter().sum()
+    } else {
+        r.chunks_mut(CHUNK)
+            .enumerate()
+            .map(|(c, rc)| chunk(c, rc))
+            .fold(0.0, |s, v| s + v)
+    }
+}
+
+/// `x += alpha p; r -= alpha q`; if `dinv` is given also `z = dinv .* r`.
+/// Returns `(r . r, r . z)` (with `z = r` when `dinv` is `None`).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn update_xr(
+    alpha: f64,
+    x: &mut [f64],
+    r: &mut [f64],
+    p: &[f64],
+    q: &[f64],
+    jacobi: Option<(&[f64], &mut [f64])>,
+    parallel: bool,
+) -> (f64, f64) {
+    #[inline(always)]
+    fn plain(alpha: f64, x: &mut [f64], r: &mut [f64], p: &[f64], q: &[f64]) -> (f64, f64) {
+        let mut rr = 0.0;
+        for (((xi, ri), &pi), &qi) in x.iter_mut().zip(r.iter_mut()).zip(p).zip(q) {
+            *xi += alpha * pi;
+            *ri -= alpha * qi;
+            rr += *ri * *ri;
+        }
+        (rr, rr)
+    }
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn jac(
+        alpha: f64,
+        x: &mut [f64],
+        r: &mut [f64],
+        p: &[f64],
+        q: &[f64],
+        d: &[f64],
+        z: &mut [f64],
+    ) -> (f64, f64) {
+        let (mut rr, mut rz) = (0.0, 0.0);
+        for (((((xi, ri), &pi), &qi), &di), zi) in x
+            .iter_mut()
+            .zip(r.iter_mut())
+            .zip(p)
+            .zip(q)
+            .zip(d)
+            .zip(z.iter_mut())
+        {
+            *xi += alpha * pi;
+            let rn = *ri - alpha * qi;
+            *ri = rn;
+            let zn = di * rn;
+            *zi = zn;
+            rr += rn * rn;
+            rz += rn * zn;
+        }
+        (rr, rz)
+    }
+    let add = |a: (f64, f64), b: (f64, f64)| (a.0 + b.0, a.1 + b.1);
+    match jacobi {
+        None => {
+            if parallel {
+                let partial: Vec<(f64, f64)> = x
+                    .par_chunks_mut(CHUNK)
+                    .zip(r.par_chunks_mut(CHUNK))
+                    .zip(p.par_chunks(CHUNK).zip(q.par_chunks(CHUNK)))
+                    .map(|((xc, rc), (pc, qc))| plain(alpha, xc, rc, pc, qc))
+                    .collect();
+                partial.into_iter().fold((0.0, 0.0), add)
+            } else {
+                x.chunks_mut(CHUNK)
+                    .zip(r.chunks_mut(CHUNK))
+                    .zip(p.chunks(CHUNK).zip(q.chunks(CHUNK)))
+                    .map(|((xc, rc), (pc, qc))| plain(alpha, xc, rc, pc, qc))
+                    .fold((0.0, 0.0), add)
+            }
+        }
+        Some((d, z)) => {
+            if parallel {
+                let partial: Vec<(f64, f64)> = x
+                    .par_chunks_mut(CHUNK)
+                    .zip(r.par_chunks_mut(CHUNK))
+                    .zip(p.par_chunks(CHUNK).zip(q.par_chunks(CHUNK)))
+                    .zip(d.par_chunks(CHUNK).zip(z.par_chunks_mut(CHUNK)))
+                    .map(|(((xc, rc), (pc, qc)), (dc, zc))| jac(alpha, xc, rc, pc, qc, dc, zc))
+                    .collect();
+                partial.into_iter().fold((0.0, 0.0), add)
+            } else {
+                x.chunks_mut(CHUNK)
+                    .zip(r.chunks_mut(CHUNK))
+                    .zip(p.chunks(CHUNK).zip(q.chunks(CHUNK)))
+                    .zip(d.chunks(CHUNK).zip(z.chunks_mut(CHUNK)))
+                    .map(|(((xc, rc), (pc, qc)), (dc, zc))| jac(alpha, xc, rc, pc, qc, dc, zc))
+                    .fold((0.0, 0.0), add)
+            }
+        }
+    }
+}
+
+/// `p = z + beta p`.
+pub(crate) fn update_p(beta: f64, p: &mut [f64], z: &[f64], parallel: bool) {
+    let f = |pc: &mut [f64], zc: &[f64]| {
+        for (pi, &zi) in pc.iter_mut().zip(zc) {
+            *pi = zi + beta * *pi;
+        }
+    };
+    if parallel {
+        p.par_chunks_mut(CHUNK)
+            .zip(z.par_chunks(CHUNK))
+            .for_each(|(pc, zc)| f(pc, zc));
+    } else {
+        f(p, z);
+    }
+}

@@ -1,0 +1,348 @@
+use super::testgen::{mps_lattice, mps_lattice_n};
+use super::*;
+
+const ALL_PRE: [Preconditioner; 3] = [
+    Preconditioner::Jacobi,
+    Preconditioner::Ic0,
+    Preconditioner::None,
+];
+
+fn cg(pre: Preconditioner, tol: f64) -> SolverParams {
+    SolverParams {
+        method: Method::Cg,
+        preconditioner: pre,
+        tolerance: tol,
+        ..Default::default()
+    }
+}
+
+fn chol() -> SolverParams {
+    SolverParams {
+        method: Method::Cholesky,
+        ..Default::default()
+    }
+}
+
+/// Dense Gaussian elimination with partial pivoting (reference).
+fn dense_solve(a: &CsrMatrix, b: &[f64]) -> Vec<f64> {
+    let n = a.n;
+    let mut m = a.to_dense();
+    let mut x = b.to_vec();
+    for k in 0..n {
+        let piv = (k..n)
+            .max_by(|&i, &j| m[i * n + k].abs().total_cmp(&m[j * n + k].abs()))
+            .unwrap();
+        if piv != k {
+            for c in 0..n {
+                m.swap(k * n + c, piv * n + c);
+            }
+            x.swap(k, piv);
+        }
+        for i in k + 1..n {
+            let f = m[i * n + k] / m[k * n + k];
+            for c in k..n {
+                m[i * n + c] -= f * m[k * n + c];
+            }
+            x[i] -= f * x[k];
+        }
+    }
+    for k in (0..n).rev() {
+        let mut s = x[k];
+        for c in k + 1..n {
+            s -= m[k * n + c] * x[c];
+        }
+        x[k] = s / m[k * n + k];
+    }
+    x
+}
+
+fn rel_residual(a: &CsrMatrix, b: &[f64], x: &[f64]) -> f64 {
+    let mut ax = vec![0.0; a.n];
+    a.mul_vec(x, &mut ax);
+    let num: f64 = ax.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum();
+    let den: f64 = b.iter().map(|v| v * v).sum();
+    (num / den).sqrt()
+}
+
+fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max)
+}
+
+fn max_abs(a: &[f64]) -> f64 {
+    a.iter().map(|v| v.abs()).fold(0.0, f64::max)
+}
+
+#[test]
+fn generator_is_symmetric_with_diagonal() {
+    for (dim, side) in [(2, 12), (3, 6)] {
+        let s = mps_lattice(dim, side, 1e-3, 7);
+        let n = s.a.n;
+        assert!(s.a.is_complete());
+        let d = s.a.to_dense();
+        for i in 0..n {
+            assert!(d[i * n + i] > 0.0);
+            for j in 0..n {
+                assert_eq!(d[i * n + j], d[j * n + i]);
+            }
+        }
+        assert_eq!(s.a.diagonal().len(), n);
+    }
+}
+
+#[test]
+fn small_system_matches_dense_solve() {
+    let s = mps_lattice(2, 10, 0.1, 1);
+    let exact = dense_solve(&s.a, &s.b);
+    let scale = max_abs(&exact);
+    let mut solver = PpeSolver::new();
+    for pre in ALL_PRE {
+        let mut x = vec![0.0; s.a.n];
+        let info = solver.solve(&s.a, &s.b, &mut x, &cg(pre, 1e-12)).unwrap();
+        assert!(info.converged && info.iterations > 0, "{pre:?}: {info:?}");
+        assert!(max_diff(&x, &exact) <= 1e-9 * scale, "{pre:?}");
+    }
+    let mut x = vec![0.0; s.a.n];
+    let info = solver.solve(&s.a, &s.b, &mut x, &chol()).unwrap();
+    assert!(info.converged);
+    assert!(max_diff(&x, &exact) <= 1e-11 * scale);
+}
+
+#[test]
+fn cg_converges_with_each_preconditioner() {
+    let tol = 1e-8;
+    for dim in [2, 3] {
+        let s = mps_lattice_n(dim, 2000, 1e-3, 3);
+        let mut solver = PpeSolver::new();
+        let mut iters = Vec::new();
+        for pre in ALL_PRE {
+            let mut x = vec![0.0; s.a.n];
+            let info = solver.solve(&s.a, &s.b, &mut x, &cg(pre, tol)).unwrap();
+            assert!(info.converged);
+            assert!(info.iterations > 0);
+            assert!(info.residual <= tol, "{pre:?}: {info:?}");
+            let true_res = rel_residual(&s.a, &s.b, &x);
+            assert!(true_res <= tol * 1.0001, "{pre:?}: {true_res}");
+            assert!((true_res - info.residual).abs() <= 1e-3 * tol);
+            iters.push(info.iterations);
+        }
+        // IC(0) needs fewer iterations than Jacobi, Jacobi no more than plain CG
+        assert!(iters[1] < iters[0], "{dim}D iterations {iters:?}");
+        assert!(iters[0] <= iters[2] + 2, "{dim}D iterations {iters:?}");
+    }
+}
+
+#[test]
+fn warm_start_from_solution_takes_at_most_one_iteration() {
+    let s = mps_lattice_n(2, 1500, 1e-3, 4);
+    let mut solver = PpeSolver::new();
+    let mut x = vec![0.0; s.a.n];
+    solver.solve(&s.a, &s.b, &mut x, &chol()).unwrap();
+    for pre in ALL_PRE {
+        let mut y = x.clone();
+        let info = solver.solve(&s.a, &s.b, &mut y, &cg(pre, 1e-8)).unwrap();
+        assert!(info.iterations <= 1, "{pre:?}: {info:?}");
+        assert!(info.converged);
+    }
+}
+
+#[test]
+fn zero_rhs_gives_zero_solution() {
+    let s = mps_lattice(2, 10, 1e-3, 5);
+    let b = vec![0.0; s.a.n];
+    let mut solver = PpeSolver::new();
+    for params in [
+        cg(Preconditioner::Jacobi, 1e-8),
+        cg(Preconditioner::Ic0, 1e-8),
+        cg(Preconditioner::None, 1e-8),
+        chol(),
+    ] {
+        let mut x = vec![1.5; s.a.n];
+        let info = solver.solve(&s.a, &b, &mut x, &params).unwrap();
+        assert_eq!(info.iterations, 0);
+        assert_eq!(info.residual, 0.0);
+        assert!(info.converged);
+        assert!(x.iter().all(|&v| v == 0.0));
+    }
+}
+
+#[test]
+fn cholesky_matches_cg_and_caches_symbolic() {
+    for dim in [2, 3] {
+        let s = mps_lattice_n(dim, 3000, 1e-3, 6);
+        let mut solver = PpeSolver::new();
+        let mut xc = vec![0.0; s.a.n];
+        let info = solver.solve(&s.a, &s.b, &mut xc, &chol()).unwrap();
+        assert!(info.residual < 1e-12, "{info:?}");
+        let mut xg = vec![0.0; s.a.n];
+        solver
+            .solve(&s.a, &s.b, &mut xg, &cg(Preconditioner::Ic0, 1e-11))
+            .unwrap();
+        assert!(max_diff(&xc, &xg) <= 1e-8 * max_abs(&xc));
+        // same pattern, new values: symbolic analysis reused
+        let mut a2 = s.a.clone();
+        for v in &mut a2.val {
+            *v *= 2.0;
+        }
+        let mut x2 = vec![0.0; s.a.n];
+        solver.solve(&a2, &s.b, &mut x2, &chol()).unwrap();
+        assert_eq!(solver.cholesky.symbolic_count, 1);
+        assert!(max_diff(&x2.iter().map(|v| v * 2.0).collect::<Vec<_>>(), &xc) <= 1e-10 * max_abs(&xc));
+    }
+}
+
+#[test]
+fn not_converged_keeps_iterate() {
+    let s = mps_lattice_n(2, 3000, 1e-3, 8);
+    let mut solver = PpeSolver::new();
+    for pre in ALL_PRE {
+        let mut x = vec![0.0; s.a.n];
+        let params = SolverParams {
+            max_iterations: 1,
+            ..cg(pre, 1e-8)
+        };
+        match solver.solve(&s.a, &s.b, &mut x, &params) {
+            Err(SolveError::NotConverged {
+                iterations,
+                residual,
+            }) => {
+                assert_eq!(iterations, 1);
+                assert!(residual > 1e-8 && residual.is_finite(), "{residual}");
+                assert!((rel_residual(&s.a, &s.b, &x) - residual).abs() < 1e-12);
+                assert!(x.iter().any(|&v| v != 0.0));
+            }
+            other => panic!("{pre:?}: expected NotConverged, got {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn non_finite_input_rejected() {
+    let s = mps_lattice(2, 10, 1e-3, 9);
+    let mut solver = PpeSolver::new();
+    let n = s.a.n;
+    for params in [cg(Preconditioner::Jacobi, 1e-8), cg(Preconditioner::Ic0, 1e-8), chol()] {
+        let mut b = s.b.clone();
+        b[3] = f64::NAN;
+        let mut x = vec![0.0; n];
+        assert_eq!(solver.solve(&s.a, &b, &mut x, &params), Err(SolveError::NonFinite));
+        let mut a = s.a.clone();
+        a.val[5] = f64::INFINITY;
+        assert_eq!(solver.solve(&a, &s.b, &mut x, &params), Err(SolveError::NonFinite));
+        let mut x = vec![0.0; n];
+        x[0] = f64::NAN;
+        assert_eq!(solver.solve(&s.a, &s.b, &mut x, &params), Err(SolveError::NonFinite));
+    }
+}
+
+#[test]
+fn bad_structure_rejected() {
+    let mut a = CsrMatrix::new(2);
+    a.push_row([(0, 2.0), (1, -1.0)].into_iter());
+    let mut x = vec![0.0; 2];
+    let mut solver = PpeSolver::new();
+    let p = SolverParams::default();
+    assert!(matches!(
+        solver.solve(&a, &[1.0, 1.0], &mut x, &p),
+        Err(SolveError::DimensionMismatch(_))
+    ));
+    a.push_row([(0, -1.0)].into_iter()); // no diagonal
+    assert_eq!(
+        solver.solve(&a, &[1.0, 1.0], &mut x, &p),
+        Err(SolveError::BadDiagonal { row: 1 })
+    );
+    // indefinite matrix: CG detects non-positive curvature, Cholesky a bad pivot
+    a.clear();
+    a.push_row([(0, 1.0), (1, 2.0)].into_iter());
+    a.push_row([(1, 1.0), (0, 2.0)].into_iter());
+    for pre in ALL_PRE {
+        let r = solver.solve(&a, &[1.0, -1.0], &mut [0.0; 2], &cg(pre, 1e-8));
+        assert_eq!(r, Err(SolveError::NotPositiveDefinite), "{pre:?}");
+    }
+    assert_eq!(
+        solver.solve(&a, &[1.0, -1.0], &mut [0.0; 2], &chol()),
+        Err(SolveError::NotPositiveDefinite)
+    );
+}
+
+#[test]
+fn ic0_is_exact_without_fill() {
+    // tridiagonal SPD: IC(0) = complete Cholesky, so PCG converges in one step
+    let n = 50;
+    let mut a = CsrMatrix::new(n);
+    for i in 0..n {
+        let mut row = vec![(i, 2.5)];
+        if i > 0 {
+            row.push((i - 1, -1.0));
+        }
+        if i + 1 < n {
+            row.push((i + 1, -1.0));
+        }
+        row.reverse(); // unsorted
+        a.push_row(row.into_iter());
+    }
+    let b: Vec<f64> = (0..n).map(|i| (i as f64).sin() + 1.0).collect();
+    let mut x = vec![0.0; n];
+    let info = PpeSolver::new()
+        .solve(&a, &b, &mut x, &cg(Preconditioner::Ic0, 1e-12))
+        .unwrap();
+    assert_eq!(info.iterations, 1, "{info:?}");
+}
+
+#[test]
+fn parallel_result_is_bitwise_identical() {
+    let s = mps_lattice_n(2, 9000, 1e-3, 10);
+    let mut solver = PpeSolver::new();
+    for params in [cg(Preconditioner::Jacobi, 1e-9), cg(Preconditioner::Ic0, 1e-9), cg(Preconditioner::None, 1e-9)] {
+        let mut xs = vec![0.0; s.a.n];
+        let is = solver
+            .solve(&s.a, &s.b, &mut xs, &SolverParams { parallel_threshold: usize::MAX, ..params })
+            .unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
+        let mut xp = vec![0.0; s.a.n];
+        let ip = pool
+            .install(|| {
+                solver.solve(&s.a, &s.b, &mut xp, &SolverParams { parallel_threshold: 0, ..params })
+            })
+            .unwrap();
+        assert_eq!(is, ip);
+        assert!(xs.iter().zip(&xp).all(|(p, q)| p.to_bits() == q.to_bits()));
+    }
+}
+
+#[test]
+fn matrix_reuse_and_mul_vec() {
+    let s = mps_lattice(2, 8, 1e-1, 11);
+    let mut a = s.a.clone();
+    let x: Vec<f64> = (0..a.n).map(|i| i as f64 * 0.1).collect();
+    let mut y1 = vec![0.0; a.n];
+    a.mul_vec(&x, &mut y1);
+    let mut y2 = vec![0.0; a.n];
+    a.mul_vec_par(&x, &mut y2, true);
+    assert_eq!(y1, y2);
+    let cap = a.col.capacity();
+    let rows: Vec<Vec<(usize, f64)>> = (0..a.n)
+        .map(|i| (a.row_ptr[i]..a.row_ptr[i + 1]).map(|k| (a.col[k], a.val[k])).collect())
+        .collect();
+    a.clear();
+    for r in rows.iter().rev().collect::<Vec<_>>().into_iter().rev() {
+        a.push_row(r.iter().rev().copied());
+    }
+    assert_eq!(a.col.capacity(), cap);
+    let mut y3 = vec![0.0; a.n];
+    a.mul_vec(&x, &mut y3);
+    assert!(max_diff(&y1, &y3) < 1e-12);
+    assert_eq!(a.diagonal(), s.a.diagonal());
+}
+
+#[test]
+fn faer_cg_reference_agrees() {
+    let s = mps_lattice_n(2, 2000, 1e-3, 12);
+    let mut x = vec![0.0; s.a.n];
+    let (it_faer, _) = faer_cg(&s.a, &s.b, &mut x, 1e-10, 2000, faer::Par::Seq).unwrap();
+    let mut y = vec![0.0; s.a.n];
+    let info = PpeSolver::new()
+        .solve(&s.a, &s.b, &mut y, &cg(Preconditioner::Jacobi, 1e-10))
+        .unwrap();
+    assert!(max_diff(&x, &y) <= 1e-7 * max_abs(&y));
+    assert!((it_faer as i64 - info.iterations as i64).abs() <= 3, "{it_faer} vs {info:?}");
+}
