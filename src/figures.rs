@@ -3,7 +3,7 @@
 //! near-wall pressure against depth with the analytic line, both wall models side by side.
 
 use crate::analysis::{hydrostatic_report, HydrostaticReport};
-use crate::boundary::dummy::{place_dummies_staged, spacing_stats, SpacingStats};
+use crate::boundary::dummy::{place_dummies_staged, spacing_stats};
 use crate::geometry::{ImplicitField, Vector, Wall};
 use crate::mps::Simulation;
 use crate::run::{correction_region, precompute_settings, run_dim, RunError, RunOptions};
@@ -40,10 +40,31 @@ pub struct ModelRun {
 pub struct FigureReport {
     pub flat: HydrostaticReport,
     pub corrected: HydrostaticReport,
-    pub surface_raw: SpacingStats,
-    pub surface_relaxed: SpacingStats,
-    pub volume_raw: SpacingStats,
-    pub volume_relaxed: SpacingStats,
+    pub surface_raw: Spacing,
+    pub surface_relaxed: Spacing,
+    pub volume_raw: Spacing,
+    pub volume_relaxed: Spacing,
+}
+
+/// Nearest-neighbour spacing of a dummy set, in units of `l`.
+#[derive(Serialize)]
+pub struct Spacing {
+    pub count: usize,
+    pub mean: f64,
+    pub cv: f64,
+    pub min: f64,
+    pub close_fraction: f64,
+}
+
+fn spacing(points: &[Vector<2>], l: f64) -> Spacing {
+    let s = spacing_stats(points, l);
+    Spacing {
+        count: s.count,
+        mean: s.mean / l,
+        cv: s.cv,
+        min: s.min / l,
+        close_fraction: s.close_fraction,
+    }
 }
 
 fn model_run(scene: &Scene, model: &str, average: usize) -> Result<ModelRun, RunError> {
@@ -79,7 +100,7 @@ pub fn hydrostatic_figures(scene: &Scene, out: &Path, average: usize) -> DrawRes
     let corrected = model_run(scene, "corrected", average)?;
     let setup = scene.build::<2>()?;
     let wall = &setup.wall;
-    let bounds = correction_region(wall, &setup.particles, setup.settings.re);
+    let bounds = correction_region(scene, wall, &setup.particles, setup.settings.re);
     draw_pressure_fields(&out.join("fig2_pressure_field.png"), wall, &bounds, &[&flat, &corrected])?;
     draw_near_wall(&out.join("fig3_near_wall_pressure.png"), scene, &[&flat, &corrected])?;
     let pre = precompute_settings(scene, &setup.settings);
@@ -89,10 +110,10 @@ pub fn hydrostatic_figures(scene: &Scene, out: &Path, average: usize) -> DrawRes
     let report = FigureReport {
         flat: flat.report,
         corrected: corrected.report,
-        surface_raw: spacing_stats(&stages.surface_raw, l),
-        surface_relaxed: spacing_stats(&stages.surface_relaxed, l),
-        volume_raw: spacing_stats(&stages.volume_raw, l),
-        volume_relaxed: spacing_stats(&stages.volume_relaxed, l),
+        surface_raw: spacing(&stages.surface_raw, l),
+        surface_relaxed: spacing(&stages.surface_relaxed, l),
+        volume_raw: spacing(&stages.volume_raw, l),
+        volume_relaxed: spacing(&stages.volume_relaxed, l),
     };
     std::fs::write(out.join("report.json"), serde_json::to_string_pretty(&report)? + "\n")?;
     Ok(report)

@@ -46,6 +46,18 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Run a 2D case with both wall models and draw the paper's Figures 1-3.
+    Figures {
+        case: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
+        set: Vec<(String, String)>,
+        /// Output directory for the PNG files and `report.json`.
+        #[arg(long, value_name = "DIR", default_value = "figures")]
+        out: PathBuf,
+        /// Steps over which pressure is time-averaged.
+        #[arg(long, value_name = "K", default_value_t = 100)]
+        average_last: usize,
+    },
     /// Validate a case file without running it.
     Check {
         case: PathBuf,
@@ -104,6 +116,30 @@ fn main() -> ExitCode {
                             summary.non_finite
                         );
                     }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Figures {
+            case,
+            set,
+            out,
+            average_last,
+        } => {
+            let scene = match Scene::load(&case, &set) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            match imps::figures::hydrostatic_figures(&scene, &out, average_last) {
+                Ok(report) => {
+                    println!("{}", serde_json::to_string_pretty(&report).unwrap_or_default());
                     ExitCode::SUCCESS
                 }
                 Err(e) => {

@@ -71,8 +71,13 @@ pub fn precompute_settings<const D: usize>(scene: &Scene, settings: &Settings<D>
 
 /// The box where the corrected model needs `C_m`: the wall's bounds when it is bounded,
 /// else the fluid's bounding box grown by a margin.
-pub fn correction_region<const D: usize>(wall: &Wall<D>, particles: &Particles<D>, re: f64) -> Aabb<D> {
-    if let Some(b) = wall.bounds() {
+pub fn correction_region<const D: usize>(
+    scene: &Scene,
+    wall: &Wall<D>,
+    particles: &Particles<D>,
+    re: f64,
+) -> Aabb<D> {
+    if let Some(b) = scene.domain_bounds(wall) {
         return b;
     }
     let mut lo = Vector::<D>::repeat(f64::INFINITY);
@@ -95,7 +100,7 @@ pub fn build_simulation<const D: usize>(
     let mut pre_summary = None;
     let correction = if s.wall_model == WallModelKind::Corrected {
         let table = FlatWallTable::new::<D>(s.spacing, s.re, s.table_min_distance * s.spacing);
-        let region = correction_region(&setup.wall, &setup.particles, s.re);
+        let region = correction_region(scene, &setup.wall, &setup.particles, s.re);
         let pre = precompute_settings(scene, s);
         let (wall, est, tol) = (&setup.wall, s.distance, 1e-6 * s.spacing);
         let dist = |x: &Vector<D>| {

@@ -242,12 +242,12 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
 
     fn update_number_density(&mut self) {
         let re = self.settings.re;
-        let pos = &self.particles.position;
         let nl = &self.neighbors;
         let ws = &self.wall_samples;
         let beta_n0 = self.settings.surface_threshold * self.constants.n0;
-        let has_list = nl.start.len() == pos.len() + 1;
         let p = &mut self.particles;
+        let pos = &p.position;
+        let has_list = nl.start.len() == pos.len() + 1;
         let (nd, surf) = (&mut p.number_density, &mut p.surface);
         self.timers.time("density", || {
             nd.par_iter_mut()

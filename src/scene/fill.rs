@@ -25,7 +25,7 @@ pub fn fill_regions<const D: usize>(
         let key = format!("fluid.regions.{r}");
         let region: Wall<D> = build_wall_at(spec, c.wall.params.clone(), &key)
             .map_err(|e| scene.error_at(&key, e.to_string()))?;
-        let bounds = match (region.bounds(), wall.bounds()) {
+        let bounds = match (region.bounds(), scene.domain_bounds(wall)) {
             (Some(a), Some(b)) => intersect(&a, &b),
             (Some(a), None) => Some(a),
             (None, Some(b)) => Some(b),

@@ -167,6 +167,14 @@ impl Scene {
         if !(c.wall.table_min_distance > 0.0 && c.wall.table_min_distance < 1.0) {
             return Err(self.error_at("wall.table_min_distance", "must lie in (0, 1)"));
         }
+        if let Some(b) = &c.wall.bounds {
+            if b.min.len() != c.dimension || b.max.len() != c.dimension {
+                return Err(self.error_at("wall.bounds", "min and max need one entry per dimension"));
+            }
+            if b.min.iter().zip(&b.max).any(|(a, b)| !(a.is_finite() && b.is_finite() && a < b)) {
+                return Err(self.error_at("wall.bounds", "needs finite min < max on every axis"));
+            }
+        }
         if c.fluid.regions.is_empty() {
             return Err(self.error_at("fluid.regions", "at least one fluid region is needed"));
         }
@@ -179,6 +187,17 @@ impl Scene {
     }
 
     /// The effects this scene asks for.
+    /// The fluid domain's bounding box: `wall.bounds` when given, else the wall's own.
+    pub fn domain_bounds<const D: usize>(&self, wall: &Wall<D>) -> Option<crate::geometry::Aabb<D>> {
+        match &self.case.wall.bounds {
+            Some(b) => Some(crate::geometry::Aabb::new(
+                crate::geometry::Vector::<D>::from_fn(|k, _| b.min[k]),
+                crate::geometry::Vector::<D>::from_fn(|k, _| b.max[k]),
+            )),
+            None => wall.bounds(),
+        }
+    }
+
     pub fn effects(&self) -> Effects {
         let has = |e| self.case.effects.contains(&e);
         Effects {
@@ -216,6 +235,7 @@ impl Scene {
             },
             tolerance: c.numerics.ppe.tolerance,
             max_iterations: c.numerics.ppe.max_iterations,
+            ..SolverParams::default()
         };
         let settings = Settings {
             spacing: l,

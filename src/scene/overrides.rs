@@ -127,7 +127,7 @@ fn set_in_table(t: &mut Table, parts: &[&str], value: Value) -> Result<(), Strin
 fn set_in_inline(t: &mut toml_edit::InlineTable, parts: &[&str], value: Value) -> Result<(), String> {
     let (first, rest) = parts.split_first().ok_or("empty key")?;
     if rest.is_empty() {
-        t.insert(first, value);
+        t.insert(*first, value);
         return Ok(());
     }
     match t.get_mut(first) {
@@ -136,7 +136,7 @@ fn set_in_inline(t: &mut toml_edit::InlineTable, parts: &[&str], value: Value) -
         None => {
             let mut inner = toml_edit::InlineTable::new();
             set_in_inline(&mut inner, rest, value)?;
-            t.insert(first, Value::InlineTable(inner));
+            t.insert(*first, Value::InlineTable(inner));
             Ok(())
         }
     }

@@ -213,6 +213,10 @@ pub struct WallSection {
     /// Smallest distance resolved by the flat table, in `l`.
     #[serde(default = "default_table_min")]
     pub table_min_distance: f64,
+    /// Bounding box of the fluid domain, required when neither the wall nor the fluid
+    /// regions bound it (an expression wall, for example).
+    #[serde(default)]
+    pub bounds: Option<BoundsSpec>,
     #[serde(default)]
     pub params: Params,
     pub shape: ShapeSpec,
@@ -329,4 +333,12 @@ pub struct Output {
     /// Steps between frames sent to sinks (0: none).
     #[serde(default)]
     pub interval: usize,
+}
+
+/// An axis-aligned box, `min` and `max` corners.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundsSpec {
+    pub min: Vec<f64>,
+    pub max: Vec<f64>,
 }
