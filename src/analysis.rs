@@ -31,6 +31,10 @@ pub struct HydrostaticReport {
     pub close_fraction: f64,
     /// Mean nearest-neighbour distance of near-wall particles, in `l`.
     pub mean_nn_near_wall: f64,
+    /// Mean and standard deviation of the correction `C_i` over particles closer than
+    /// `1.5 l` to the wall (1 for the flat model).
+    pub correction_mean: f64,
+    pub correction_std: f64,
 }
 
 /// Indices of near-wall particles and the report for a simulation at rest, using the
@@ -86,7 +90,15 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
     };
     let nns: Vec<f64> = near.iter().map(|&i| nn(i)).collect();
     let close_count = nns.iter().filter(|&&d| d < 0.8 * l).count();
+    let first: Vec<f64> = (0..n)
+        .filter(|&i| dist[i] < 1.5 * l)
+        .map(|i| sim.wall_samples()[i].correction)
+        .collect();
+    let c_mean = first.iter().sum::<f64>() / first.len().max(1) as f64;
+    let c_std = (first.iter().map(|c| (c - c_mean).powi(2)).sum::<f64>() / first.len().max(1) as f64).sqrt();
     let report = HydrostaticReport {
+        correction_mean: c_mean,
+        correction_std: c_std,
         surface_height: ys,
         depth,
         near_wall: near.len(),
