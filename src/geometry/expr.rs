@@ -22,7 +22,7 @@ enum Slot {
 enum Partial {
     /// The expression does not mention this coordinate.
     Zero,
-    Symbolic(FlatEx<f64>),
+    Symbolic(Box<FlatEx<f64>>),
     Numeric,
 }
 
@@ -31,7 +31,7 @@ enum Partial {
 #[derive(Clone, Debug)]
 pub struct Expr<const D: usize> {
     text: String,
-    f: FlatEx<f64>,
+    f: Box<FlatEx<f64>>, // boxed: a `FlatEx` is ~20 kB of inline small-vectors
     slots: Vec<Slot>,
     partials: Vec<Partial>,
 }
@@ -81,14 +81,14 @@ impl<const D: usize> Expr<D> {
             .map(|k| match slots.iter().position(|s| *s == Slot::Coord(k)) {
                 None => Partial::Zero,
                 Some(var) => match f.clone().partial(var) {
-                    Ok(df) => Partial::Symbolic(df),
+                    Ok(df) => Partial::Symbolic(Box::new(df)),
                     Err(_) => Partial::Numeric,
                 },
             })
             .collect();
         Ok(Self {
             text: text.to_string(),
-            f,
+            f: Box::new(f),
             slots,
             partials,
         })
@@ -180,7 +180,11 @@ mod tests {
     use nalgebra::vector;
 
     fn params() -> Params {
-        Params::new().with("radius", 0.5).unwrap().with("a", 2.0).unwrap()
+        Params::new()
+            .with("radius", 0.5)
+            .unwrap()
+            .with("a", 2.0)
+            .unwrap()
     }
 
     fn check_fd<const D: usize>(e: &Expr<D>, x: Vector<D>, p: &[f64]) {
@@ -192,7 +196,12 @@ mod tests {
             let mut xm = x;
             xm[k] -= h;
             let fd = (e.eval(&xp, p).0 - e.eval(&xm, p).0) / (2.0 * h);
-            assert!((fd - g[k]).abs() < 1e-6, "{} d/dx{k}: {} vs {fd}", e.text(), g[k]);
+            assert!(
+                (fd - g[k]).abs() < 1e-6,
+                "{} d/dx{k}: {} vs {fd}",
+                e.text(),
+                g[k]
+            );
         }
     }
 

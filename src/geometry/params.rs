@@ -104,7 +104,9 @@ fn check_name(name: &str) -> Result<(), ParamError> {
         .iter()
         .any(|op| op.repr() == name);
     if reserved {
-        return Err(invalid("it is an operator or constant of the expression language"));
+        return Err(invalid(
+            "it is an operator or constant of the expression language",
+        ));
     }
     Ok(())
 }
@@ -318,14 +320,15 @@ impl<'de> Deserialize<'de> for Params {
             fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Params, A::Error> {
                 let mut params = Params::new();
                 while let Some(name) = map.next_key::<String>()? {
-                    let entry: ParamEntry = map.next_value().map_err(|e| {
-                        de::Error::custom(format!("parameter `{name}`: {e}"))
-                    })?;
+                    // `toml` appends "in `name`" to errors from the value itself.
+                    let entry: ParamEntry = map.next_value()?;
                     let (value, min, max) = match entry {
                         ParamEntry::Number(v) => (v, None, None),
                         ParamEntry::Table(t) => (t.value, t.min, t.max),
                     };
-                    params.add(name, value, min, max).map_err(de::Error::custom)?;
+                    params
+                        .add(name, value, min, max)
+                        .map_err(de::Error::custom)?;
                 }
                 Ok(params)
             }
@@ -370,7 +373,10 @@ mod tests {
         assert!(e.to_string().contains("`radus`"), "{e}");
         let e = p.set("radius", 2.0).unwrap_err();
         let msg = e.to_string();
-        assert!(msg.contains("`radius`") && msg.contains("[0.05, 1]"), "{msg}");
+        assert!(
+            msg.contains("`radius`") && msg.contains("[0.05, 1]"),
+            "{msg}"
+        );
         let e = p.set("height", f64::NAN).unwrap_err();
         assert!(matches!(e, ParamError::NonFinite { .. }));
         assert_eq!(p.revision(), 0);
@@ -386,7 +392,10 @@ mod tests {
         ));
         for bad in ["x", "z", "sin", "PI", "e", "2a", "a-b", ""] {
             assert!(
-                matches!(p.add(bad, 1.0, None, None), Err(ParamError::InvalidName { .. })),
+                matches!(
+                    p.add(bad, 1.0, None, None),
+                    Err(ParamError::InvalidName { .. })
+                ),
                 "{bad}"
             );
         }
@@ -394,10 +403,7 @@ mod tests {
             p.add("w", 1.0, Some(2.0), Some(1.0)),
             Err(ParamError::InvalidRange { .. })
         ));
-        assert!(matches!(
-            p.add("w", 5.0, Some(0.0), None),
-            Ok(2)
-        ));
+        assert!(matches!(p.add("w", 5.0, Some(0.0), None), Ok(2)));
     }
 
     #[test]
@@ -419,10 +425,13 @@ mod tests {
     #[test]
     fn toml_errors() {
         let e = toml::from_str::<Params>("r = { value = 0.4, mni = 0.0 }").unwrap_err();
-        assert!(e.to_string().contains("`r`"), "{e}");
+        assert!(e.to_string().contains("`mni`"), "{e}");
         let e = toml::from_str::<Params>("r = { value = 2.0, min = 0.0, max = 1.0 }").unwrap_err();
         assert!(e.to_string().contains("out of range"), "{e}");
         let e = toml::from_str::<Params>("r = \"big\"").unwrap_err();
-        assert!(e.to_string().contains("`r`"), "{e}");
+        assert!(
+            e.to_string().contains("expected a number or a table"),
+            "{e}"
+        );
     }
 }

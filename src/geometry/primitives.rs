@@ -142,7 +142,11 @@ mod tests {
         let (f, g) = half_space(&vector![1.0, 3.0], &vector![0.0, 1.0], &vector![0.0, 2.0]);
         assert!(close(f, 2.0));
         assert!(vclose(&g, &vector![0.0, 1.0]));
-        let (f, _) = half_space(&vector![1.0, -1.0, 0.0], &Vector3::zeros(), &vector![0.0, 1.0, 0.0]);
+        let (f, _) = half_space(
+            &vector![1.0, -1.0, 0.0],
+            &Vector3::zeros(),
+            &vector![0.0, 1.0, 0.0],
+        );
         assert!(close(f, -1.0));
     }
 
@@ -178,7 +182,11 @@ mod tests {
         assert!(close(f, -5.0));
         assert!(vclose(&g, &vector![-0.6, -0.8]));
         // 3D inside
-        let (f, g) = cuboid(&vector![0.0, 0.0, 0.9], &Vector3::zeros(), &vector![1.0, 1.0, 1.0]);
+        let (f, g) = cuboid(
+            &vector![0.0, 0.0, 0.9],
+            &Vector3::zeros(),
+            &vector![1.0, 1.0, 1.0],
+        );
         assert!(close(f, 0.1));
         assert!(vclose(&g, &vector![0.0, 0.0, -1.0]));
     }
@@ -215,7 +223,13 @@ mod tests {
         let (_, g) = cylinder(&vector![0.0, 0.0, 0.1], &c, &ax, 1.0, None);
         assert!(close(g.norm(), 1.0) && close(g[2], 0.0));
         // 2D: slab around the x axis
-        let (f, g) = cylinder(&vector![7.0, -0.25], &Vector2::zeros(), &vector![1.0, 0.0], 0.5, None);
+        let (f, g) = cylinder(
+            &vector![7.0, -0.25],
+            &Vector2::zeros(),
+            &vector![1.0, 0.0],
+            0.5,
+            None,
+        );
         assert!(close(f, 0.25));
         assert!(vclose(&g, &vector![0.0, 1.0]));
     }

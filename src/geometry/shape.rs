@@ -57,7 +57,10 @@ pub enum Shape<const D: usize> {
     /// Ball (circle in 2D), exact SDF `radius - |x - center|`.
     Sphere { center: SVec<D>, radius: Scalar },
     /// Axis-aligned box `|x_k - center_k| <= half_extents_k`, exact SDF.
-    Box { center: SVec<D>, half_extents: SVec<D> },
+    Box {
+        center: SVec<D>,
+        half_extents: SVec<D>,
+    },
     /// Cylinder of `radius` around the line through `center` along `axis` (normalized on
     /// use); infinite when `half_length` is `None`, else capped at `±half_length` from
     /// `center` along the axis. Exact SDF. In 2D: a slab (infinite) or an oriented
@@ -69,21 +72,30 @@ pub enum Shape<const D: usize> {
         half_length: Option<Scalar>,
     },
     /// Points within `radius` of the segment `a`–`b`, exact SDF.
-    Capsule { a: SVec<D>, b: SVec<D>, radius: Scalar },
+    Capsule {
+        a: SVec<D>,
+        b: SVec<D>,
+        radius: Scalar,
+    },
     /// `max` of the children (inside any child).
     Union(Vec<Shape<D>>),
     /// `min` of the children (inside every child).
     Intersection(Vec<Shape<D>>),
-    /// Smooth union with blend width `k` (polynomial smooth max, `>= max`, `<= max + k/4`).
+    /// Smooth union with blend width `k`: left fold of the polynomial smooth max
+    /// (each step `>= max` and `<= max + k/4`).
     SmoothUnion { children: Vec<Shape<D>>, k: Scalar },
-    /// Smooth intersection with blend width `k` (polynomial smooth min, `<= min`).
+    /// Smooth intersection with blend width `k`: left fold of the polynomial smooth min
+    /// (each step `<= min` and `>= min - k/4`).
     SmoothIntersection { children: Vec<Shape<D>>, k: Scalar },
     /// `a` minus `b`: `min(f_a, -f_b)`.
     Difference(Box<Shape<D>>, Box<Shape<D>>),
     /// Outside of the child: `-f`.
     Complement(Box<Shape<D>>),
     /// The child moved by `offset`: `f(x - offset)`.
-    Translate { offset: SVec<D>, shape: Box<Shape<D>> },
+    Translate {
+        offset: SVec<D>,
+        shape: Box<Shape<D>>,
+    },
     /// The child rotated by `angle` (radians, counter-clockwise / right-handed about
     /// `axis`) about `center` (origin if `None`): `f(R^T (x - c) + c)`. In 2D `axis` must
     /// be `None`; in 3D it is required.
@@ -249,7 +261,8 @@ impl<const D: usize> Shape<D> {
     /// primitives being 1-Lipschitz (exact SDFs); expressions give `None`.
     pub fn bounds(&self, p: &[f64], eps: f64) -> Option<Aabb<D>> {
         let r = |v: &SVec<D>| resolve(v, p);
-        let around = |c: Vector<D>, half: Vector<D>| Some(Aabb::new(c - half, c + half).inflated(eps));
+        let around =
+            |c: Vector<D>, half: Vector<D>| Some(Aabb::new(c - half, c + half).inflated(eps));
         match self {
             Shape::HalfSpace { .. } | Shape::Complement(_) | Shape::Expr(_) => None,
             Shape::Sphere { center, radius } => {
@@ -281,7 +294,9 @@ impl<const D: usize> Shape<D> {
                 .map(|c| c.bounds(p, eps))
                 .reduce(|a, b| Some(union_boxes(a?, b?)))?,
             Shape::SmoothUnion { children, k } => {
-                let eps = eps + k.get(p).max(0.0) / 4.0;
+                // Each pairwise smooth max exceeds the max by at most k/4.
+                let extra = children.len().saturating_sub(1) as f64 * k.get(p).max(0.0) / 4.0;
+                let eps = eps + extra;
                 children
                     .iter()
                     .map(|c| c.bounds(p, eps))

@@ -180,7 +180,9 @@ impl Builder<'_> {
     fn scalar(&self, s: &ScalarSpec, path: &str) -> Result<Scalar, GeometryError> {
         match s {
             ScalarSpec::Number(v) if v.is_finite() => Ok(Scalar::Const(*v)),
-            ScalarSpec::Number(v) => Err(GeometryError::invalid(path, format!("{v} is not finite"))),
+            ScalarSpec::Number(v) => {
+                Err(GeometryError::invalid(path, format!("{v} is not finite")))
+            }
             ScalarSpec::Param(name) => match self.params.index(name) {
                 Some(i) => Ok(Scalar::Param(i)),
                 None => Err(GeometryError::new(
@@ -198,14 +200,19 @@ impl Builder<'_> {
     fn nonneg(&self, s: &ScalarSpec, path: &str) -> Result<Scalar, GeometryError> {
         let v = self.scalar(s, path)?;
         match v {
-            Scalar::Const(c) if c < 0.0 => {
-                Err(GeometryError::invalid(path, format!("must not be negative, got {c}")))
-            }
+            Scalar::Const(c) if c < 0.0 => Err(GeometryError::invalid(
+                path,
+                format!("must not be negative, got {c}"),
+            )),
             _ => Ok(v),
         }
     }
 
-    fn vector<const D: usize>(&self, v: &[ScalarSpec], path: &str) -> Result<[Scalar; D], GeometryError> {
+    fn vector<const D: usize>(
+        &self,
+        v: &[ScalarSpec],
+        path: &str,
+    ) -> Result<[Scalar; D], GeometryError> {
         if v.len() != D {
             return Err(GeometryError::new(
                 path,
@@ -223,7 +230,11 @@ impl Builder<'_> {
     }
 
     /// A direction: a vector that must not be all-zero constants.
-    fn direction<const D: usize>(&self, v: &[ScalarSpec], path: &str) -> Result<[Scalar; D], GeometryError> {
+    fn direction<const D: usize>(
+        &self,
+        v: &[ScalarSpec],
+        path: &str,
+    ) -> Result<[Scalar; D], GeometryError> {
         let out = self.vector::<D>(v, path)?;
         if out.iter().all(|s| *s == Scalar::Const(0.0)) {
             return Err(GeometryError::invalid(path, "must not be the zero vector"));
@@ -231,9 +242,16 @@ impl Builder<'_> {
         Ok(out)
     }
 
-    fn children<const D: usize>(&self, c: &[ShapeSpec], path: &str) -> Result<Vec<Shape<D>>, GeometryError> {
+    fn children<const D: usize>(
+        &self,
+        c: &[ShapeSpec],
+        path: &str,
+    ) -> Result<Vec<Shape<D>>, GeometryError> {
         if c.is_empty() {
-            return Err(GeometryError::invalid(format!("{path}.children"), "needs at least one shape"));
+            return Err(GeometryError::invalid(
+                format!("{path}.children"),
+                "needs at least one shape",
+            ));
         }
         c.iter()
             .enumerate()
@@ -241,11 +259,19 @@ impl Builder<'_> {
             .collect()
     }
 
-    fn boxed<const D: usize>(&self, s: &ShapeSpec, path: &str) -> Result<Box<Shape<D>>, GeometryError> {
+    fn boxed<const D: usize>(
+        &self,
+        s: &ShapeSpec,
+        path: &str,
+    ) -> Result<Box<Shape<D>>, GeometryError> {
         self.shape(s, path).map(Box::new)
     }
 
-    fn shape<const D: usize>(&self, spec: &ShapeSpec, path: &str) -> Result<Shape<D>, GeometryError> {
+    fn shape<const D: usize>(
+        &self,
+        spec: &ShapeSpec,
+        path: &str,
+    ) -> Result<Shape<D>, GeometryError> {
         let at = |field: &str| format!("{path}.{field}");
         Ok(match spec {
             ShapeSpec::HalfSpace { point, normal } => Shape::HalfSpace {
@@ -261,8 +287,14 @@ impl Builder<'_> {
                 half_extents,
             } => {
                 let half_extents = self.vector(half_extents, &at("half_extents"))?;
-                if let Some(Scalar::Const(c)) = half_extents.iter().find(|s| matches!(s, Scalar::Const(c) if *c < 0.0)) {
-                    return Err(GeometryError::invalid(at("half_extents"), format!("must not be negative, got {c}")));
+                if let Some(Scalar::Const(c)) = half_extents
+                    .iter()
+                    .find(|s| matches!(s, Scalar::Const(c) if *c < 0.0))
+                {
+                    return Err(GeometryError::invalid(
+                        at("half_extents"),
+                        format!("must not be negative, got {c}"),
+                    ));
                 }
                 Shape::Box {
                     center: self.vector(center, &at("center"))?,
@@ -289,7 +321,9 @@ impl Builder<'_> {
                 radius: self.nonneg(radius, &at("radius"))?,
             },
             ShapeSpec::Union { children } => Shape::Union(self.children(children, path)?),
-            ShapeSpec::Intersection { children } => Shape::Intersection(self.children(children, path)?),
+            ShapeSpec::Intersection { children } => {
+                Shape::Intersection(self.children(children, path)?)
+            }
             ShapeSpec::SmoothUnion { children, k } => Shape::SmoothUnion {
                 children: self.children(children, path)?,
                 k: self.nonneg(k, &at("k"))?,
@@ -314,12 +348,21 @@ impl Builder<'_> {
             } => {
                 let axis = match (D, axis) {
                     (2, Some(_)) => {
-                        return Err(GeometryError::invalid(at("axis"), "a 2D rotation takes no axis"))
+                        return Err(GeometryError::invalid(
+                            at("axis"),
+                            "a 2D rotation takes no axis",
+                        ))
                     }
                     (3, None) => {
-                        return Err(GeometryError::invalid(at("axis"), "a 3D rotation needs an axis"))
+                        return Err(GeometryError::invalid(
+                            at("axis"),
+                            "a 3D rotation needs an axis",
+                        ))
                     }
-                    (_, axis) => axis.as_ref().map(|a| self.direction(a, &at("axis"))).transpose()?,
+                    (_, axis) => axis
+                        .as_ref()
+                        .map(|a| self.direction(a, &at("axis")))
+                        .transpose()?,
                 };
                 Shape::Rotate {
                     angle: self.scalar(angle, &at("angle"))?,
@@ -331,9 +374,9 @@ impl Builder<'_> {
                     shape: self.boxed(shape, &at("shape"))?,
                 }
             }
-            ShapeSpec::Expr { f } => Shape::Expr(
-                Expr::new(f, self.params).map_err(|e| GeometryError::new(at("f"), e))?,
-            ),
+            ShapeSpec::Expr { f } => {
+                Shape::Expr(Expr::new(f, self.params).map_err(|e| GeometryError::new(at("f"), e))?)
+            }
         })
     }
 }

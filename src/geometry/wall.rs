@@ -22,7 +22,10 @@ impl<const D: usize> Wall<D> {
         if let Some(i) = shape.param_refs().into_iter().find(|&i| i >= params.len()) {
             return Err(GeometryError::invalid(
                 "wall.shape",
-                format!("parameter index {i} out of bounds ({} parameters)", params.len()),
+                format!(
+                    "parameter index {i} out of bounds ({} parameters)",
+                    params.len()
+                ),
             ));
         }
         Ok(Self { shape, params })
