@@ -1,9 +1,10 @@
 //! A hashed background grid for fixed-radius neighbour queries (shared helper of the
 //! sampling, elimination and relaxation passes; not itself a published method).
 //!
-//! Cells are keyed by their integer coordinates in a hash map, so memory grows with the
-//! number of occupied cells only (the dummies live in a thin band around the wall, a
-//! dense grid over the whole region would be mostly empty in 3D).
+//! Up to `DENSE_LIMIT` cells the grid is a dense linked cell list over the points' box
+//! (fast); beyond that cells are keyed by their integer coordinates in a hash map, so
+//! memory grows with the number of occupied cells only (the dummies live in a thin band
+//! around the wall; a dense grid over a large 3D region would be mostly empty).
 
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -35,26 +36,71 @@ impl Hasher for CellHasher {
 
 type CellMap<const D: usize> = HashMap<[i64; D], Vec<u32>, BuildHasherDefault<CellHasher>>;
 
+/// Dense grids up to this many cells (16 MiB of heads); beyond that cells are hashed.
+const DENSE_LIMIT: usize = 1 << 22;
+const NONE: u32 = u32::MAX;
+
+enum Storage<const D: usize> {
+    /// Linked cell list over a box of cells: `head[cell]` is the last point inserted in the
+    /// cell, `next[point]` the one before it. Points outside the box go to `outside`.
+    Dense {
+        lo: [i64; D],
+        n: [usize; D],
+        head: Vec<u32>,
+        next: Vec<u32>,
+        outside: Vec<u32>,
+    },
+    Hash(CellMap<D>),
+}
+
 /// Points (by index into a caller-owned slice) bucketed into cubic cells of side `cell`.
 pub(crate) struct PointGrid<const D: usize> {
     cell: f64,
     inv: f64,
-    map: CellMap<D>,
+    storage: Storage<D>,
 }
 
 impl<const D: usize> PointGrid<D> {
-    pub(crate) fn new(cell: f64) -> Self {
+    /// An empty grid for points expected inside `[min, max]` (others are still handled).
+    pub(crate) fn new(cell: f64, min: &Vector<D>, max: &Vector<D>) -> Self {
         assert!(cell > 0.0 && cell.is_finite(), "grid cell must be positive");
-        Self {
-            cell,
-            inv: 1.0 / cell,
-            map: CellMap::<D>::default(),
+        let inv = 1.0 / cell;
+        let mut lo = [0i64; D];
+        let mut n = [0usize; D];
+        let mut total: usize = 1;
+        for d in 0..D {
+            lo[d] = (min[d] * inv).floor() as i64;
+            let hi = (max[d] * inv).floor() as i64;
+            n[d] = (hi - lo[d] + 1).max(1) as usize;
+            total = total.saturating_mul(n[d]);
         }
+        let storage = if total <= DENSE_LIMIT {
+            Storage::Dense {
+                lo,
+                n,
+                head: vec![NONE; total],
+                next: Vec::new(),
+                outside: Vec::new(),
+            }
+        } else {
+            Storage::Hash(CellMap::<D>::default())
+        };
+        Self { cell, inv, storage }
     }
 
     /// A grid holding all of `points` (indices `0..points.len()`).
     pub(crate) fn from_points(cell: f64, points: &[Vector<D>]) -> Self {
-        let mut g = Self::new(cell);
+        let mut min = Vector::<D>::zeros();
+        let mut max = Vector::<D>::zeros();
+        if let Some(p0) = points.first() {
+            min = *p0;
+            max = *p0;
+            for p in points {
+                min = min.inf(p);
+                max = max.sup(p);
+            }
+        }
+        let mut g = Self::new(cell, &min, &max);
         for (i, p) in points.iter().enumerate() {
             g.insert(i, p);
         }
@@ -69,9 +115,41 @@ impl<const D: usize> PointGrid<D> {
         k
     }
 
+    fn dense_index(lo: &[i64; D], n: &[usize; D], k: &[i64; D]) -> Option<usize> {
+        let mut idx = 0usize;
+        for d in (0..D).rev() {
+            let o = k[d] - lo[d];
+            if o < 0 || o as usize >= n[d] {
+                return None;
+            }
+            idx = idx * n[d] + o as usize;
+        }
+        Some(idx)
+    }
+
     pub(crate) fn insert(&mut self, index: usize, x: &Vector<D>) {
         let k = self.key(x);
-        self.map.entry(k).or_default().push(index as u32);
+        match &mut self.storage {
+            Storage::Dense {
+                lo,
+                n,
+                head,
+                next,
+                outside,
+            } => {
+                if next.len() <= index {
+                    next.resize(index + 1, NONE);
+                }
+                match Self::dense_index(lo, n, &k) {
+                    Some(c) => {
+                        next[index] = head[c];
+                        head[c] = index as u32;
+                    }
+                    None => outside.push(index as u32),
+                }
+            }
+            Storage::Hash(map) => map.entry(k).or_default().push(index as u32),
+        }
     }
 
     /// Calls `visit(j, dist_squared)` for every stored index `j` with
@@ -83,6 +161,26 @@ impl<const D: usize> PointGrid<D> {
         radius: f64,
         mut visit: impl FnMut(usize, f64),
     ) {
+        self.scan(points, x, radius, |j, d2| {
+            visit(j, d2);
+            true
+        });
+    }
+
+    /// Whether any stored point lies strictly closer than `radius` to `x` (stops at the
+    /// first one found).
+    pub(crate) fn any_within(&self, points: &[Vector<D>], x: &Vector<D>, radius: f64) -> bool {
+        !self.scan(points, x, radius, |_, _| false)
+    }
+
+    /// Visits points within `radius` while `visit` returns true; returns false if stopped.
+    fn scan(
+        &self,
+        points: &[Vector<D>],
+        x: &Vector<D>,
+        radius: f64,
+        mut visit: impl FnMut(usize, f64) -> bool,
+    ) -> bool {
         let r2 = radius * radius;
         let reach = (radius * self.inv).ceil() as i64;
         let base = self.key(x);
@@ -99,12 +197,31 @@ impl<const D: usize> PointGrid<D> {
                 for d in 0..D {
                     k[d] += off[d];
                 }
-                if let Some(list) = self.map.get(&k) {
-                    for &j in list {
-                        let j = j as usize;
-                        let d2 = (points[j] - x).norm_squared();
-                        if d2 < r2 {
-                            visit(j, d2);
+                match &self.storage {
+                    Storage::Dense {
+                        lo, n, head, next, ..
+                    } => {
+                        if let Some(c) = Self::dense_index(lo, n, &k) {
+                            let mut j = head[c];
+                            while j != NONE {
+                                let ju = j as usize;
+                                let d2 = (points[ju] - x).norm_squared();
+                                if d2 < r2 && !visit(ju, d2) {
+                                    return false;
+                                }
+                                j = next[ju];
+                            }
+                        }
+                    }
+                    Storage::Hash(map) => {
+                        if let Some(list) = map.get(&k) {
+                            for &j in list {
+                                let j = j as usize;
+                                let d2 = (points[j] - x).norm_squared();
+                                if d2 < r2 && !visit(j, d2) {
+                                    return false;
+                                }
+                            }
                         }
                     }
                 }
@@ -113,7 +230,16 @@ impl<const D: usize> PointGrid<D> {
             let mut d = 0;
             loop {
                 if d == D {
-                    return;
+                    if let Storage::Dense { outside, .. } = &self.storage {
+                        for &j in outside {
+                            let j = j as usize;
+                            let d2 = (points[j] - x).norm_squared();
+                            if d2 < r2 && !visit(j, d2) {
+                                return false;
+                            }
+                        }
+                    }
+                    return true;
                 }
                 off[d] += 1;
                 if off[d] <= reach {
@@ -123,14 +249,6 @@ impl<const D: usize> PointGrid<D> {
                 d += 1;
             }
         }
-    }
-
-    /// Whether any stored point lies strictly closer than `radius` to `x`.
-    pub(crate) fn any_within(&self, points: &[Vector<D>], x: &Vector<D>, radius: f64) -> bool {
-        let mut found = false;
-        // The closure cannot break early; the cost is bounded by the few cells visited.
-        self.for_each_within(points, x, radius, |_, _| found = true);
-        found
     }
 }
 
@@ -143,15 +261,36 @@ mod tests {
     fn grid_query_matches_brute_force() {
         let mut rng = SplitMix64::new(7);
         let pts: Vec<Vector<3>> = (0..500)
-            .map(|_| Vector::<3>::new(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.next_f64()))
+            .map(|_| {
+                Vector::<3>::new(
+                    rng.uniform(-1.0, 1.0),
+                    rng.uniform(-1.0, 1.0),
+                    rng.next_f64(),
+                )
+            })
             .collect();
-        let grid = PointGrid::from_points(0.13, &pts);
+        let dense = PointGrid::from_points(0.13, &pts);
+        // Tiny cells: too many for the dense layout, so hashed.
+        let hashed = PointGrid::from_points(0.008, &pts);
+        assert!(matches!(hashed.storage, Storage::Hash(_)));
+        assert!(matches!(dense.storage, Storage::Dense { .. }));
+        // A dense grid over a smaller box: some points land outside it.
+        let mut partial =
+            PointGrid::new(0.1, &Vector::<3>::repeat(-0.5), &Vector::<3>::repeat(0.5));
+        for (i, p) in pts.iter().enumerate() {
+            partial.insert(i, p);
+        }
         for q in pts.iter().take(50) {
-            let mut got = Vec::new();
-            grid.for_each_within(&pts, q, 0.3, |j, _| got.push(j));
-            got.sort_unstable();
-            let want: Vec<usize> = (0..pts.len()).filter(|&j| (pts[j] - q).norm() < 0.3).collect();
-            assert_eq!(got, want);
+            for (grid, r) in [(&dense, 0.3), (&hashed, 0.05), (&partial, 0.3)] {
+                let want: Vec<usize> = (0..pts.len())
+                    .filter(|&j| (pts[j] - q).norm() < r)
+                    .collect();
+                let mut got = Vec::new();
+                grid.for_each_within(&pts, q, r, |j, _| got.push(j));
+                got.sort_unstable();
+                assert_eq!(got, want);
+                assert!(grid.any_within(&pts, q, r)); // q itself
+            }
         }
     }
 }

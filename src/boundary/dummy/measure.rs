@@ -138,6 +138,11 @@ mod tests {
         let len = 2.0 * std::f64::consts::PI * r0;
         let ann = std::f64::consts::PI * ((r0 + t).powi(2) - (r0 + 0.5 * l).powi(2));
         assert!((m.area / len - 1.0).abs() < 2e-3, "{} vs {}", m.area, len);
-        assert!((m.band_volume / ann - 1.0).abs() < 2e-3, "{} vs {}", m.band_volume, ann);
+        assert!(
+            (m.band_volume / ann - 1.0).abs() < 2e-3,
+            "{} vs {}",
+            m.band_volume,
+            ann
+        );
     }
 }

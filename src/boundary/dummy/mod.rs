@@ -25,7 +25,7 @@
 //!    `V = |{ l/2 <= d <= T, f < 0 }|` are integrated on a fine grid (`measure`);
 //! 2. the targets are `N_s = round(A / l^(D-1))` and `N_v = round(V / l^D)`;
 //! 3. Poisson disk sets are drawn at a *smaller* radius (`0.5 l` on the surface,
-//!    `0.6 l` in the volume by default; shrunk and redrawn if they come out with fewer than
+//!    `0.7 l` in the volume by default; shrunk and redrawn if they come out with fewer than
 //!    `1.2 N` samples) and thinned by sample elimination to exactly `N_s` and `N_v`;
 //! 4. relaxation keeps the counts, so it only evens out the spacing.
 //!
@@ -68,14 +68,14 @@ pub struct DummySettings {
     pub candidates: usize,
     /// Surface Poisson disk radius in units of `l` (default 0.5).
     pub surface_radius: f64,
-    /// Volume Poisson disk radius in units of `l` (default 0.6).
+    /// Volume Poisson disk radius in units of `l` (default 0.7).
     pub volume_radius: f64,
     /// Thin the Poisson sets to the lattice counts (default true). When false the raw
     /// Poisson disk sets at the radii above are used and the density is not controlled.
     pub match_density: bool,
     /// Inner edge of the volume measure, in units of `l` (default 0.5, see module docs).
     pub volume_offset: f64,
-    /// Relaxation strength `s` (default 0.25), see [`relaxation`].
+    /// Relaxation strength `s` (default 0.5), see [`relaxation`].
     pub relax_strength: f64,
     /// Relaxation step cap in units of `l` (default 0.2).
     pub relax_cap: f64,
@@ -87,20 +87,26 @@ pub struct DummySettings {
 
 impl DummySettings {
     pub fn new(spacing: f64, thickness: f64) -> Self {
-        assert!(spacing > 0.0 && spacing.is_finite(), "spacing must be positive");
-        assert!(thickness >= 0.0 && thickness.is_finite(), "thickness must be >= 0");
+        assert!(
+            spacing > 0.0 && spacing.is_finite(),
+            "spacing must be positive"
+        );
+        assert!(
+            thickness >= 0.0 && thickness.is_finite(),
+            "thickness must be >= 0"
+        );
         Self {
             spacing,
             thickness,
             surface_iterations: 100,
             volume_iterations: 100,
-            seed: 0x5EED_D0_11,
+            seed: 0x5EED_D011,
             candidates: 30,
             surface_radius: 0.5,
-            volume_radius: 0.6,
+            volume_radius: 0.7,
             match_density: true,
             volume_offset: 0.5,
-            relax_strength: 0.25,
+            relax_strength: 0.5,
             relax_cap: 0.2,
             relax_support: 1.5,
             lattice_origin: [0.0; 3],
@@ -218,9 +224,7 @@ fn surface_raw<const D: usize, F: ImplicitField<D>>(
         pts.len()
     });
     match target {
-        Some(t) => {
-            elimination::eliminate(&pts, &[], t, elimination::packing_distance(l, D - 1))
-        }
+        Some(t) => elimination::eliminate(&pts, &[], t, elimination::packing_distance(l, D - 1)),
         None => pts,
     }
 }
@@ -249,9 +253,7 @@ fn volume_raw<const D: usize, F: ImplicitField<D>>(
         pts.len()
     });
     match target {
-        Some(t) => {
-            elimination::eliminate(&pts, surface, t, elimination::packing_distance(l, D))
-        }
+        Some(t) => elimination::eliminate(&pts, surface, t, elimination::packing_distance(l, D)),
         None => pts,
     }
 }
@@ -287,8 +289,7 @@ pub fn place_dummies<const D: usize, F: ImplicitField<D>>(
         Arrangement::UniformGrid => {
             let l = settings.spacing;
             let origin = Vector::<D>::from_fn(|k, _| settings.lattice_origin[k]);
-            let nodes =
-                uniform_grid::lattice_dummies(wall, region, l, settings.thickness, &origin);
+            let nodes = uniform_grid::lattice_dummies(wall, region, l, settings.thickness, &origin);
             let (surface, volume) = nodes
                 .into_iter()
                 .partition(|x| wall.distance_normal(x).0 < 0.5 * l);

@@ -91,7 +91,7 @@ pub fn sample_surface<const D: usize, F: ImplicitField<D>>(
 ) -> Vec<Vector<D>> {
     assert!(r > 0.0, "sampling radius must be positive");
     let tol = PROJECT_TOL * r;
-    let mut grid = PointGrid::<D>::new(r / (D as f64).sqrt());
+    let mut grid = PointGrid::<D>::new(r / (D as f64).sqrt(), &region.min, &region.max);
     let mut samples: Vec<Vector<D>> = Vec::new();
     let mut active: Vec<usize> = Vec::new();
 
@@ -175,6 +175,7 @@ pub(crate) fn in_band<const D: usize, F: ImplicitField<D>>(
 /// Bridson sampling of the band `{f < 0, d <= thickness}` inside `region` with disk radius
 /// `r`, keeping at least `r` away from the fixed points `fixed` (the surface samples).
 /// Returns the new volume samples only.
+#[allow(clippy::too_many_arguments)]
 pub fn sample_volume<const D: usize, F: ImplicitField<D>>(
     wall: &F,
     region: &Aabb<D>,
@@ -186,7 +187,7 @@ pub fn sample_volume<const D: usize, F: ImplicitField<D>>(
     rng: &mut SplitMix64,
 ) -> Vec<Vector<D>> {
     assert!(r > 0.0, "sampling radius must be positive");
-    let mut grid = PointGrid::<D>::new(r / (D as f64).sqrt());
+    let mut grid = PointGrid::<D>::new(r / (D as f64).sqrt(), &region.min, &region.max);
     let mut samples: Vec<Vector<D>> = fixed.to_vec();
     for (i, p) in samples.iter().enumerate() {
         grid.insert(i, p);

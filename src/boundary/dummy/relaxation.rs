@@ -14,7 +14,7 @@
 //!
 //! with support `h = support * l` (default `1.5 l`, beyond the nearest-neighbour distance
 //! of a packing at density `1 / l^m`, short of the second shell), strength `s` (default
-//! 0.25) and cap `c` (default 0.2). The sample count is kept, so the equilibrium is the
+//! 0.5) and cap `c` (default 0.2). The sample count is kept, so the equilibrium is the
 //! most even arrangement at the density fixed by the count.
 //!
 //! * Surface ([`relax_surface`]): the displacement's normal component is removed, the moved
@@ -50,7 +50,7 @@ impl RelaxParams {
     pub fn new(iterations: usize) -> Self {
         Self {
             iterations,
-            strength: 0.25,
+            strength: 0.5,
             cap: 0.2,
             support: 1.5,
         }
@@ -60,6 +60,7 @@ impl RelaxParams {
 const PROJECT_TOL: f64 = 1e-9;
 const PROJECT_ITER: usize = 40;
 
+#[allow(clippy::too_many_arguments)]
 fn repulsion<const D: usize>(
     i: usize,
     x: &Vector<D>,
@@ -112,12 +113,17 @@ pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
     for _ in 0..params.iterations {
         let grid = PointGrid::from_points(h, &pts);
         let normals: Vec<Vector<D>> = pts.par_iter().map(|p| wall.distance_normal(p).1).collect();
+        let repellers: Vec<Vector<D>> = pts
+            .iter()
+            .flat_map(|x| ghosts(wall, region, None, x, h))
+            .collect();
+        let ghost_grid = PointGrid::from_points(h, &repellers);
         pts = (0..pts.len())
             .into_par_iter()
             .map(|i| {
                 let x = pts[i];
                 let n = normals[i];
-                let mut dx = repulsion(i, &x, &pts, &grid, &[], None, h, |j| {
+                let mut dx = repulsion(i, &x, &pts, &grid, &repellers, Some(&ghost_grid), h, |j| {
                     normals[j].dot(&n) > 0.0
                 }) * (params.strength * spacing);
                 dx -= n * n.dot(&dx);
@@ -130,6 +136,39 @@ pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
             .collect();
     }
     pts
+}
+
+/// Mirror images of `x` across the region faces and (if `thickness` is given) across the
+/// band's outer edge `d = T`, for those closer than `h` to it (nearer ones are repelled by their own image): the ghost particles of
+/// Schechter & Bridson, which make an open boundary look like a continued arrangement, so
+/// that samples settle half a spacing inside it instead of piling up on it.
+fn ghosts<const D: usize, F: ImplicitField<D>>(
+    wall: &F,
+    region: &Aabb<D>,
+    thickness: Option<f64>,
+    x: &Vector<D>,
+    h: f64,
+) -> Vec<Vector<D>> {
+    let mut out = Vec::new();
+    for d in 0..D {
+        if x[d] - region.min[d] < h {
+            let mut g = *x;
+            g[d] = 2.0 * region.min[d] - x[d];
+            out.push(g);
+        }
+        if region.max[d] - x[d] < h {
+            let mut g = *x;
+            g[d] = 2.0 * region.max[d] - x[d];
+            out.push(g);
+        }
+    }
+    if let Some(t) = thickness {
+        let (dist, n) = wall.distance_normal(x);
+        if dist.is_finite() && t - dist < h {
+            out.push(x - n * (2.0 * (t - dist)));
+        }
+    }
+    out
 }
 
 /// Pulls `x` back into the band, or `None` if that fails (see the module docs).
@@ -175,16 +214,23 @@ pub fn relax_volume<const D: usize, F: ImplicitField<D>>(
 ) -> Vec<Vector<D>> {
     let h = params.support * spacing;
     let cap = params.cap * spacing;
-    let fixed_grid = PointGrid::from_points(h, fixed);
     let mut pts = points.to_vec();
     for _ in 0..params.iterations {
         let grid = PointGrid::from_points(h, &pts);
+        // Fixed repellers: the surface samples plus this iteration's ghosts.
+        let mut repellers = fixed.to_vec();
+        repellers.extend(
+            pts.iter()
+                .flat_map(|x| ghosts(wall, region, Some(thickness), x, h)),
+        );
+        let fixed_grid = PointGrid::from_points(h, &repellers);
         pts = (0..pts.len())
             .into_par_iter()
             .map(|i| {
                 let x = pts[i];
-                let dx = repulsion(i, &x, &pts, &grid, fixed, Some(&fixed_grid), h, |_| true)
-                    * (params.strength * spacing);
+                let dx = repulsion(i, &x, &pts, &grid, &repellers, Some(&fixed_grid), h, |_| {
+                    true
+                }) * (params.strength * spacing);
                 let dx = capped(dx, cap);
                 constrain(wall, region, thickness, x + dx).unwrap_or(x)
             })

@@ -11,7 +11,11 @@ fn circle(r0: f64) -> impl Fn(&Vector<2>) -> (f64, Vector<2>) + Sync {
 }
 
 fn sphere(r0: f64) -> impl Fn(&Vector<3>) -> (f64, Vector<3>) + Sync {
-    move |x: &Vector<3>| ((r0 * r0 - x.norm_squared()) / (2.0 * r0), -x / r0)
+    // Signed distance, fluid inside.
+    move |x: &Vector<3>| {
+        let r = x.norm().max(1e-300);
+        (r0 - r, -x / r)
+    }
 }
 
 fn print_stats(name: &str, s: &SpacingStats) {
@@ -67,9 +71,15 @@ fn circle_2d_paper_case() {
 
     let circumference = std::f64::consts::TAU * 0.4;
     assert_eq!(st.surface_raw.len(), (circumference / l).round() as usize);
-    let annulus = std::f64::consts::PI * ((0.4 + t).powi(2) - (0.4 + 0.5 * l).powi(2));
+    // First-order distance of this field: d = (rho^2 - R^2) / (2 rho) => rho = d + sqrt(d^2 + R^2).
+    let rho = |d: f64| d + (d * d + 0.16f64).sqrt();
+    let annulus = std::f64::consts::PI * (rho(t).powi(2) - rho(0.5 * l).powi(2));
     let nv = st.volume_relaxed.len() as f64;
-    assert!((nv * l * l / annulus - 1.0).abs() < 0.01, "{nv} vs {}", annulus / (l * l));
+    assert!(
+        (nv * l * l / annulus - 1.0).abs() < 0.01,
+        "{nv} vs {}",
+        annulus / (l * l)
+    );
 
     let sr = spacing_stats(&st.surface_raw, l);
     let ss = spacing_stats(&st.surface_relaxed, l);
@@ -119,10 +129,18 @@ fn sphere_3d() {
 
     let area = 4.0 * std::f64::consts::PI * 0.04;
     let ns = st.surface_relaxed.len() as f64;
-    assert!((ns * l * l / area - 1.0).abs() < 0.01, "{ns} vs {}", area / (l * l));
+    assert!(
+        (ns * l * l / area - 1.0).abs() < 0.01,
+        "{ns} vs {}",
+        area / (l * l)
+    );
     let shell = 4.0 / 3.0 * std::f64::consts::PI * ((0.2 + t).powi(3) - (0.2 + 0.5 * l).powi(3));
     let nv = st.volume_relaxed.len() as f64;
-    assert!((nv * l.powi(3) / shell - 1.0).abs() < 0.01, "{nv} vs {}", shell / l.powi(3));
+    assert!(
+        (nv * l.powi(3) / shell - 1.0).abs() < 0.01,
+        "{nv} vs {}",
+        shell / l.powi(3)
+    );
 
     let sr = spacing_stats(&st.surface_raw, l);
     let ss = spacing_stats(&st.surface_relaxed, l);
