@@ -48,15 +48,19 @@ fn check_band<const D: usize, F: ImplicitField<D>>(
 /// The paper's test: circle wall x^2 + y^2 = 0.4^2, fluid inside, l = 0.01,
 /// r_e = 3.1 l, T = 1.5 r_e.
 ///
-/// Measured (seed default, 100 + 100 iterations; `cargo test --release -- --nocapture`),
+/// Measured (default settings and seed, 100 + 100 relaxation iterations; `cargo test
+/// --release --lib boundary::dummy -- --nocapture`, 54 ms in release), nearest-neighbour
 /// distances in units of l = 0.01:
 /// ```text
-///      surface raw: n=   251 mean=1.0001 cv=0.0042 min=0.9846 close=0
-///  surface relaxed: n=   251 mean=1.0014 cv=0.0000 min=1.0014 close=0
-///       volume raw: n=  1107 mean=0.7928 cv=0.1219 min=0.6000 close=0.5682
-///   volume relaxed: n=  1107 mean=0.9976 cv=0.0465 min=0.8500 close=0
+///                    n     mean    cv      min    frac < 0.8 l
+///  surface raw      251   0.86    0.165   0.66   0.36
+///  surface relaxed  251   1.00    0.039   0.93   0
+///  volume raw      1178   0.86    0.114   0.74   0.33
+///  volume relaxed  1178   0.98    0.038   0.87   0
+///  all relaxed     1429   0.98    0.039   0.87   0
 /// ```
-/// (surface + volume relaxed: see the test output; the surface counts 251 = 2 pi 0.4 / l.)
+/// 251 = round(2 pi 0.4 / l); 1178 = round(V / l^2) for the band l/2 <= d <= T of this
+/// field's first-order distance. "Raw" is Poisson disk + elimination to the lattice count.
 #[test]
 fn circle_2d_paper_case() {
     let l = 0.01;
@@ -111,9 +115,14 @@ fn circle_2d_paper_case() {
 
 /// Sphere r = 0.2 with l = 0.02, fluid inside, T = 1.5 * 3.1 l.
 ///
-/// Measured (distances in units of l = 0.02):
+/// Measured (defaults; about 2 s in release on 2 shared cores), distances in units of
+/// l = 0.02:
 /// ```text
-///      surface raw: see test output
+///                    n     mean    cv      min    frac < 0.8 l
+///  surface raw     1259   0.81    0.095   0.69   0.53
+///  surface relaxed 1259   0.99    0.039   0.88   0
+///  volume raw      8322   0.86    0.073   0.77   0.14
+///  volume relaxed  8322   0.995   0.037   0.86   0
 /// ```
 #[test]
 fn sphere_3d() {
@@ -176,9 +185,11 @@ fn number_density<const D: usize>(pts: &[Vector<D>], x: &Vector<D>, re: f64) -> 
 /// Flat floor `f = y` (2D): per unit length, relaxed Poisson dummies vs the lattice.
 ///
 /// The lattice (layers y = 0, -l, ..., -4l for T = 4.65 l) has 5 dummies per l; the
-/// Poisson arrangement has `1 + (T - l/2)/l = 5.15`. Measured in the window x in [0.2, 0.8]
-/// and the wall's number density seen from fluid points at height y (MPS weight,
-/// r_e = 3.1 l), see the test output.
+/// Poisson arrangement has `1 + (T - l/2)/l = 5.15`. Measured in the window x in [0.2, 0.8]:
+/// 5.117 per l (lattice 5.000, +2.3%), 3.067 per l within d < 2.5 l (lattice 3.000); wall
+/// number density (MPS weight, r_e = 3.1 l) averaged over fluid points at height y,
+/// Poisson / lattice: 1.024 at y = l/2, 1.014 at y = l, 1.029 at y = 2 l.
+/// 3D (next test): 5.060 per l^2 (lattice 5), density ratio 1.002, 0.997, 1.005.
 #[test]
 fn flat_wall_2d_matches_lattice() {
     let l = 0.01;
