@@ -9,6 +9,41 @@ use rayon::prelude::*;
 /// Number of vector entries per reduction chunk (also the rayon work unit).
 pub(crate) const CHUNK: usize = 2048;
 
+/// Column index type of a CSR view (`u32` halves the index traffic of the SpMV).
+pub(crate) trait ColIdx: Copy + Send + Sync {
+    fn ix(self) -> usize;
+}
+impl ColIdx for usize {
+    #[inline(always)]
+    fn ix(self) -> usize {
+        self
+    }
+}
+impl ColIdx for u32 {
+    #[inline(always)]
+    fn ix(self) -> usize {
+        self as usize
+    }
+}
+
+/// Borrowed CSR arrays used by the kernels.
+#[derive(Clone, Copy)]
+pub(crate) struct CsrView<'a, C: ColIdx> {
+    pub row_ptr: &'a [usize],
+    pub col: &'a [C],
+    pub val: &'a [f64],
+}
+
+impl<'a> CsrView<'a, usize> {
+    pub(crate) fn of(a: &'a CsrMatrix) -> Self {
+        Self {
+            row_ptr: &a.row_ptr,
+            col: &a.col,
+            val: &a.val,
+        }
+    }
+}
+
 /// Compressed sparse rows, full symmetric pattern, diagonal entry present in every row.
 ///
 /// Entries within a row may be in any order; a column must not appear twice in a row.
@@ -98,7 +133,7 @@ impl CsrMatrix {
     pub fn mul_vec(&self, x: &[f64], y: &mut [f64]) {
         assert_eq!(x.len(), self.n);
         assert_eq!(y.len(), self.n);
-        spmv_rows(self, 0, x, y);
+        spmv_rows(CsrView::of(self), 0, x, y);
     }
 
     /// `y = A x`, split over rayon threads when `parallel` (identical result either way).
@@ -108,9 +143,9 @@ impl CsrMatrix {
         if parallel {
             y.par_chunks_mut(CHUNK)
                 .enumerate()
-                .for_each(|(c, yc)| spmv_rows(self, c * CHUNK, x, yc));
+                .for_each(|(c, yc)| spmv_rows(CsrView::of(self), c * CHUNK, x, yc));
         } else {
-            spmv_rows(self, 0, x, y);
+            spmv_rows(CsrView::of(self), 0, x, y);
         }
     }
 
@@ -150,25 +185,25 @@ impl CsrMatrix {
 
 /// Sparse row dot product `sum_k val[k] * x[col[k]]` over one row, 4 accumulators.
 #[inline(always)]
-fn row_dot(cols: &[usize], vals: &[f64], x: &[f64]) -> f64 {
+fn row_dot<C: ColIdx>(cols: &[C], vals: &[f64], x: &[f64]) -> f64 {
     let mut acc = [0.0f64; 4];
     let mut cc = cols.chunks_exact(4);
     let mut vc = vals.chunks_exact(4);
     for (c, v) in (&mut cc).zip(&mut vc) {
-        acc[0] += v[0] * x[c[0]];
-        acc[1] += v[1] * x[c[1]];
-        acc[2] += v[2] * x[c[2]];
-        acc[3] += v[3] * x[c[3]];
+        acc[0] += v[0] * x[c[0].ix()];
+        acc[1] += v[1] * x[c[1].ix()];
+        acc[2] += v[2] * x[c[2].ix()];
+        acc[3] += v[3] * x[c[3].ix()];
     }
     for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
-        acc[0] += v * x[c];
+        acc[0] += v * x[c.ix()];
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
 /// `y[i - first] = (A x)_i` for rows `first .. first + y.len()`.
 #[inline]
-fn spmv_rows(a: &CsrMatrix, first: usize, x: &[f64], y: &mut [f64]) {
+fn spmv_rows<C: ColIdx>(a: CsrView<'_, C>, first: usize, x: &[f64], y: &mut [f64]) {
     let rp = &a.row_ptr[first..first + y.len() + 1];
     for (i, yi) in y.iter_mut().enumerate() {
         let (s, e) = (rp[i], rp[i + 1]);
@@ -177,7 +212,7 @@ fn spmv_rows(a: &CsrMatrix, first: usize, x: &[f64], y: &mut [f64]) {
 }
 
 /// `q = A p` and returns `p . q`, deterministic for any thread count.
-pub(crate) fn spmv_dot(a: &CsrMatrix, p: &[f64], q: &mut [f64], parallel: bool) -> f64 {
+pub(crate) fn spmv_dot<C: ColIdx>(a: CsrView<'_, C>, p: &[f64], q: &mut [f64], parallel: bool) -> f64 {
     let chunk = |c: usize, qc: &mut [f64]| -> f64 {
         let first = c * CHUNK;
         spmv_rows(a, first, p, qc);
@@ -235,7 +270,9 @@ pub(crate) fn dot(a: &[f64], b: &[f64], parallel: bool) -> f64 {
 }
 
 /// `r = b - A x`, returns `r . r`.
-pub(crate) fn residual(a: &CsrMatrix, b: &[f64], x: &[f64], r: &mut [f64], parallel: bool) -> f64 {
+pub(crate) fn residual<C: ColIdx>(
+    a: CsrView<'_, C>,
+    b: &[f64], x: &[f64], r: &mut [f64], parallel: bool) -> f64 {
     let chunk = |c: usize, rc: &mut [f64]| -> f64 {
         let first = c * CHUNK;
         spmv_rows(a, first, x, rc);

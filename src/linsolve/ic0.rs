@@ -112,10 +112,20 @@ impl Ic0 {
                 // L_ij = (A_ij - sum_{m<j} L_im L_jm) / L_jj; row j of L has columns < j,
                 // so every work[m] it touches is already final.
                 let (sj, ej) = (ptr[j] as usize, ptr[j + 1] as usize);
-                let mut acc = 0.0;
-                for kk in sj..ej {
-                    acc += val[kk] * work[col[kk] as usize];
+                let (cj, vj) = (&col[sj..ej], &val[sj..ej]);
+                let mut a4 = [0.0f64; 4];
+                let mut cc = cj.chunks_exact(4);
+                let mut vc = vj.chunks_exact(4);
+                for (c, v) in (&mut cc).zip(&mut vc) {
+                    a4[0] += v[0] * work[c[0] as usize];
+                    a4[1] += v[1] * work[c[1] as usize];
+                    a4[2] += v[2] * work[c[2] as usize];
+                    a4[3] += v[3] * work[c[3] as usize];
                 }
+                for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
+                    a4[0] += v * work[c as usize];
+                }
+                let acc = (a4[0] + a4[1]) + (a4[2] + a4[3]);
                 let lij = (work[j] - acc) * inv_diag[j];
                 work[j] = lij;
                 sq += lij * lij;

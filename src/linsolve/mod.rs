@@ -26,7 +26,7 @@ pub use csr::CsrMatrix;
 pub use faer_backend::{faer_cg, FaerCgResult};
 pub use ic0::Ic0;
 
-use csr::{dot, residual, spmv_dot, update_p, update_xr};
+use csr::{dot, residual, spmv_dot, update_p, update_xr, ColIdx, CsrView};
 
 /// Preconditioner for [`Method::Cg`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
@@ -123,6 +123,7 @@ pub struct PpeSolver {
     p: Vec<f64>,
     q: Vec<f64>,
     inv_diag: Vec<f64>,
+    col32: Vec<u32>,
     ic0: Ic0,
     cholesky: faer_backend::CholeskyCache,
 }
@@ -192,7 +193,7 @@ impl PpeSolver {
                 self.q = sol;
                 res?;
                 self.r.resize(n, 0.0);
-                let rel = residual(a, b, x, &mut self.r, parallel).sqrt() / bnorm;
+                let rel = residual(CsrView::of(a), b, x, &mut self.r, parallel).sqrt() / bnorm;
                 if !rel.is_finite() {
                     return Err(SolveError::NonFinite);
                 }
@@ -202,16 +203,32 @@ impl PpeSolver {
                     converged: true,
                 })
             }
-            Method::Cg => self.pcg(a, b, x, params, bnorm, parallel),
+            Method::Cg if n <= u32::MAX as usize => {
+                // 32-bit column indices: 12 instead of 16 bytes per entry in the SpMV
+                let mut col32 = std::mem::take(&mut self.col32);
+                col32.clear();
+                col32.extend(a.col.iter().map(|&c| c as u32));
+                let view = CsrView {
+                    row_ptr: &a.row_ptr,
+                    col: &col32[..],
+                    val: &a.val,
+                };
+                let res = self.pcg(a, view, b, x, params, bnorm, parallel);
+                self.col32 = col32;
+                res
+            }
+            Method::Cg => self.pcg(a, CsrView::of(a), b, x, params, bnorm, parallel),
         }
     }
 
     /// Preconditioned CG. The loop tests the recursive residual; on apparent convergence
     /// the true residual is recomputed and, if it is still above the tolerance, CG
     /// restarts from it.
-    fn pcg(
+    #[allow(clippy::too_many_arguments)]
+    fn pcg<C: ColIdx>(
         &mut self,
         a: &CsrMatrix,
+        view: CsrView<'_, C>,
         b: &[f64],
         x: &mut [f64],
         params: &SolverParams,
@@ -257,7 +274,7 @@ impl PpeSolver {
             }
         };
 
-        let mut rr = residual(a, b, x, r, parallel);
+        let mut rr = residual(view, b, x, r, parallel);
         let mut rr_is_true = true;
         let mut iterations = 0usize;
         'outer: loop {
@@ -271,7 +288,7 @@ impl PpeSolver {
             let mut rz = precondition(r, z);
             p.copy_from_slice(z);
             loop {
-                let pq = spmv_dot(a, p, q, parallel);
+                let pq = spmv_dot(view, p, q, parallel);
                 if !pq.is_finite() {
                     return Err(SolveError::NonFinite);
                 }
@@ -290,7 +307,7 @@ impl PpeSolver {
                 rr_is_true = false;
                 if rr.sqrt() <= tol_abs {
                     // verify with the true residual
-                    rr = residual(a, b, x, r, parallel);
+                    rr = residual(view, b, x, r, parallel);
                     rr_is_true = true;
                     continue 'outer;
                 }
@@ -313,7 +330,7 @@ impl PpeSolver {
         }
         // final, true residual
         if !rr_is_true {
-            rr = residual(a, b, x, r, parallel);
+            rr = residual(view, b, x, r, parallel);
         }
         let rel = rr.sqrt() / bnorm;
         if !rel.is_finite() {

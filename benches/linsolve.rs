@@ -1,0 +1,183 @@
+//! PPE linear solver benchmark: Jacobi-PCG vs IC(0)-PCG vs faer CG vs faer sparse
+//! Cholesky on MPS lattice Laplacians (see `imps::linsolve::testgen`).
+//!
+//! `cargo bench --bench linsolve` (single thread unless the id says `par`).
+//! Filter e.g. `cargo bench --bench linsolve -- 2d_5k`.
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use criterion::{BenchmarkId, Criterion};
+use imps::linsolve::testgen::{mps_lattice_n, TestSystem};
+use imps::linsolve::{faer_cg, Ic0, Method, PpeSolver, Preconditioner, SolverParams};
+
+fn params(method: Method, pre: Preconditioner, parallel: bool) -> SolverParams {
+    SolverParams {
+        method,
+        preconditioner: pre,
+        tolerance: 1e-8,
+        max_iterations: 5000,
+        parallel_threshold: if parallel { 20_000 } else { usize::MAX },
+    }
+}
+
+struct Case {
+    name: String,
+    sys: TestSystem,
+    /// warm start: solution for a right-hand side perturbed by ~1 %
+    warm: Vec<f64>,
+}
+
+fn cases() -> Vec<Case> {
+    let mut out = Vec::new();
+    for (dim, n, label) in [(2, 5_000, "2d_5k"), (2, 50_000, "2d_50k"), (3, 20_000, "3d_20k")] {
+        for alpha in [1e-3, 1e-1] {
+            let sys = mps_lattice_n(dim, n, alpha, 42);
+            let mut bp = sys.b.clone();
+            for (i, v) in bp.iter_mut().enumerate() {
+                *v *= 1.0 + 0.01 * ((i as f64) * 0.37).sin();
+            }
+            let mut warm = vec![0.0; sys.a.n];
+            PpeSolver::new()
+                .solve(&sys.a, &bp, &mut warm, &params(Method::Cg, Preconditioner::Ic0, false))
+                .unwrap();
+            out.push(Case { name: format!("{label}_a{alpha:e}"), sys, warm });
+        }
+    }
+    out
+}
+
+fn time_it<F: FnMut()>(mut f: F) -> Duration {
+    f();
+    let reps = 5;
+    let t = Instant::now();
+    for _ in 0..reps {
+        f();
+    }
+    t.elapsed() / reps
+}
+
+/// Prints iteration counts and quick single-thread timings (criterion numbers follow).
+fn summary(cases: &[Case]) {
+    eprintln!(
+        "{:<16} {:>7} {:>8} | {:>22} | {:>22} | {:>22} | {:>10} | {:>10} | {:>10}",
+        "case", "N", "nnz/row", "Jacobi it / ms", "IC0 it / ms", "faerCG(Jac) it / ms",
+        "IC0 fact", "Cholesky", "warm J/IC0"
+    );
+    for c in cases {
+        let (a, b) = (&c.sys.a, &c.sys.b);
+        let n = a.n;
+        let mut s = PpeSolver::new();
+        let mut run = |pre| {
+            let mut x = vec![0.0; n];
+            let it = s.solve(a, b, &mut x, &params(Method::Cg, pre, false)).unwrap().iterations;
+            let t = time_it(|| {
+                let mut x = vec![0.0; n];
+                s.solve(a, b, &mut x, &params(Method::Cg, pre, false)).unwrap();
+            });
+            (it, t)
+        };
+        let (ij, tj) = run(Preconditioner::Jacobi);
+        let (ii, ti) = run(Preconditioner::Ic0);
+        let mut x = vec![0.0; n];
+        let (ifa, _) = faer_cg(a, b, &mut x, 1e-8, 5000, faer::Par::Seq).unwrap();
+        let tf = time_it(|| {
+            let mut x = vec![0.0; n];
+            faer_cg(a, b, &mut x, 1e-8, 5000, faer::Par::Seq).unwrap();
+        });
+        let mut ic = Ic0::new();
+        let tfact = time_it(|| {
+            ic.factor(a);
+        });
+        let (mut y, mut z) = (vec![0.0; n], vec![0.0; n]);
+        let tspmv = time_it(|| a.mul_vec(b, &mut y));
+        let tapply = time_it(|| ic.apply(b, &mut z));
+        eprintln!(
+            "  {}: spmv {:.3} ms, ic0 apply {:.3} ms, ic0 factor {:.3} ms",
+            c.name,
+            tspmv.as_secs_f64() * 1e3,
+            tapply.as_secs_f64() * 1e3,
+            tfact.as_secs_f64() * 1e3
+        );
+        let tc = time_it(|| {
+            let mut x = vec![0.0; n];
+            PpeSolver::new()
+                .solve(a, b, &mut x, &params(Method::Cholesky, Preconditioner::None, false))
+                .unwrap();
+        });
+        let mut warm_it = |pre| {
+            let mut x = c.warm.clone();
+            s.solve(a, b, &mut x, &params(Method::Cg, pre, false)).unwrap().iterations
+        };
+        let (wj, wi) = (warm_it(Preconditioner::Jacobi), warm_it(Preconditioner::Ic0));
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        eprintln!(
+            "{:<16} {:>7} {:>8.1} | {:>8} {:>13.3} | {:>8} {:>13.3} | {:>8} {:>13.3} | {:>10.3} | {:>10.3} | {:>4} / {:>4}",
+            c.name, n, a.nnz() as f64 / n as f64, ij, ms(tj), ii, ms(ti), ifa, ms(tf),
+            ms(tfact), ms(tc), wj, wi
+        );
+    }
+}
+
+fn bench(c: &mut Criterion, cases: &[Case]) {
+    for case in cases {
+        let (a, b) = (&case.sys.a, &case.sys.b);
+        let n = a.n;
+        let mut g = c.benchmark_group(&case.name);
+        let mut s = PpeSolver::new();
+        let mut x = vec![0.0; n];
+        for (id, pre, par) in [
+            ("jacobi", Preconditioner::Jacobi, false),
+            ("ic0", Preconditioner::Ic0, false),
+            ("jacobi_par", Preconditioner::Jacobi, true),
+            ("ic0_par", Preconditioner::Ic0, true),
+        ] {
+            if par && n <= 20_000 {
+                continue;
+            }
+            let p = params(Method::Cg, pre, par);
+            g.bench_function(BenchmarkId::new("cold", id), |bch| {
+                bch.iter(|| {
+                    x.fill(0.0);
+                    black_box(s.solve(a, b, &mut x, &p).unwrap())
+                })
+            });
+            if !par {
+                g.bench_function(BenchmarkId::new("warm", id), |bch| {
+                    bch.iter(|| {
+                        x.copy_from_slice(&case.warm);
+                        black_box(s.solve(a, b, &mut x, &p).unwrap())
+                    })
+                });
+            }
+        }
+        g.bench_function(BenchmarkId::new("cold", "faer_cg_jacobi"), |bch| {
+            bch.iter(|| {
+                x.fill(0.0);
+                black_box(faer_cg(a, b, &mut x, 1e-8, 5000, faer::Par::Seq).unwrap())
+            })
+        });
+        // fresh solver each time: symbolic analysis included (the pattern changes every step)
+        let p = params(Method::Cholesky, Preconditioner::None, false);
+        g.bench_function(BenchmarkId::new("direct", "cholesky"), |bch| {
+            bch.iter(|| black_box(PpeSolver::new().solve(a, b, &mut x, &p).unwrap()))
+        });
+        g.finish();
+    }
+}
+
+fn main() {
+    let cases = cases();
+    if std::env::var_os("LINSOLVE_SUMMARY_ONLY").is_some() {
+        summary(&cases);
+        return;
+    }
+    summary(&cases);
+    let mut c = Criterion::default()
+        .sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(2))
+        .configure_from_args();
+    bench(&mut c, &cases);
+    c.final_summary();
+}
