@@ -30,7 +30,11 @@ struct Case {
 
 fn cases() -> Vec<Case> {
     let mut out = Vec::new();
-    for (dim, n, label) in [(2, 5_000, "2d_5k"), (2, 50_000, "2d_50k"), (3, 20_000, "3d_20k")] {
+    for (dim, n, label) in [
+        (2, 5_000, "2d_5k"),
+        (2, 50_000, "2d_50k"),
+        (3, 20_000, "3d_20k"),
+    ] {
         for alpha in [1e-3, 1e-1] {
             let sys = mps_lattice_n(dim, n, alpha, 42);
             let mut bp = sys.b.clone();
@@ -39,30 +43,49 @@ fn cases() -> Vec<Case> {
             }
             let mut warm = vec![0.0; sys.a.n];
             PpeSolver::new()
-                .solve(&sys.a, &bp, &mut warm, &params(Method::Cg, Preconditioner::Ic0, false))
+                .solve(
+                    &sys.a,
+                    &bp,
+                    &mut warm,
+                    &params(Method::Cg, Preconditioner::Ic0, false),
+                )
                 .unwrap();
-            out.push(Case { name: format!("{label}_a{alpha:e}"), sys, warm });
+            out.push(Case {
+                name: format!("{label}_a{alpha:e}"),
+                sys,
+                warm,
+            });
         }
     }
     out
 }
 
+/// Minimum wall time over a few repetitions (robust on a loaded machine).
 fn time_it<F: FnMut()>(mut f: F) -> Duration {
     f();
-    let reps = 5;
-    let t = Instant::now();
-    for _ in 0..reps {
-        f();
-    }
-    t.elapsed() / reps
+    (0..7)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed()
+        })
+        .min()
+        .unwrap()
 }
 
 /// Prints iteration counts and quick single-thread timings (criterion numbers follow).
 fn summary(cases: &[Case]) {
     eprintln!(
         "{:<16} {:>7} {:>8} | {:>22} | {:>22} | {:>22} | {:>10} | {:>10} | {:>10}",
-        "case", "N", "nnz/row", "Jacobi it / ms", "IC0 it / ms", "faerCG(Jac) it / ms",
-        "IC0 fact", "Cholesky", "warm J/IC0"
+        "case",
+        "N",
+        "nnz/row",
+        "Jacobi it / ms",
+        "IC0 it / ms",
+        "faerCG(Jac) it / ms",
+        "IC0 fact",
+        "Cholesky",
+        "warm J/IC0"
     );
     for c in cases {
         let (a, b) = (&c.sys.a, &c.sys.b);
@@ -70,10 +93,14 @@ fn summary(cases: &[Case]) {
         let mut s = PpeSolver::new();
         let mut run = |pre| {
             let mut x = vec![0.0; n];
-            let it = s.solve(a, b, &mut x, &params(Method::Cg, pre, false)).unwrap().iterations;
+            let it = s
+                .solve(a, b, &mut x, &params(Method::Cg, pre, false))
+                .unwrap()
+                .iterations;
             let t = time_it(|| {
                 let mut x = vec![0.0; n];
-                s.solve(a, b, &mut x, &params(Method::Cg, pre, false)).unwrap();
+                s.solve(a, b, &mut x, &params(Method::Cg, pre, false))
+                    .unwrap();
             });
             (it, t)
         };
@@ -102,17 +129,34 @@ fn summary(cases: &[Case]) {
         let tc = time_it(|| {
             let mut x = vec![0.0; n];
             PpeSolver::new()
-                .solve(a, b, &mut x, &params(Method::Cholesky, Preconditioner::None, false))
+                .solve(
+                    a,
+                    b,
+                    &mut x,
+                    &params(Method::Cholesky, Preconditioner::None, false),
+                )
                 .unwrap();
         });
         let mut warm_it = |pre| {
             let mut x = c.warm.clone();
-            s.solve(a, b, &mut x, &params(Method::Cg, pre, false)).unwrap().iterations
+            let it = s
+                .solve(a, b, &mut x, &params(Method::Cg, pre, false))
+                .unwrap()
+                .iterations;
+            let t = time_it(|| {
+                x.copy_from_slice(&c.warm);
+                s.solve(a, b, &mut x, &params(Method::Cg, pre, false))
+                    .unwrap();
+            });
+            format!("{it} it {:.3} ms", t.as_secs_f64() * 1e3)
         };
-        let (wj, wi) = (warm_it(Preconditioner::Jacobi), warm_it(Preconditioner::Ic0));
+        let (wj, wi) = (
+            warm_it(Preconditioner::Jacobi),
+            warm_it(Preconditioner::Ic0),
+        );
         let ms = |d: Duration| d.as_secs_f64() * 1e3;
         eprintln!(
-            "{:<16} {:>7} {:>8.1} | {:>8} {:>13.3} | {:>8} {:>13.3} | {:>8} {:>13.3} | {:>10.3} | {:>10.3} | {:>4} / {:>4}",
+            "{:<16} {:>7} {:>8.1} | {:>8} {:>13.3} | {:>8} {:>13.3} | {:>8} {:>13.3} | {:>10.3} | {:>10.3} | {} / {}",
             c.name, n, a.nnz() as f64 / n as f64, ij, ms(tj), ii, ms(ti), ifa, ms(tf),
             ms(tfact), ms(tc), wj, wi
         );

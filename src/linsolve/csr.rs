@@ -212,7 +212,12 @@ fn spmv_rows<C: ColIdx>(a: CsrView<'_, C>, first: usize, x: &[f64], y: &mut [f64
 }
 
 /// `q = A p` and returns `p . q`, deterministic for any thread count.
-pub(crate) fn spmv_dot<C: ColIdx>(a: CsrView<'_, C>, p: &[f64], q: &mut [f64], parallel: bool) -> f64 {
+pub(crate) fn spmv_dot<C: ColIdx>(
+    a: CsrView<'_, C>,
+    p: &[f64],
+    q: &mut [f64],
+    parallel: bool,
+) -> f64 {
     let chunk = |c: usize, qc: &mut [f64]| -> f64 {
         let first = c * CHUNK;
         spmv_rows(a, first, p, qc);
@@ -272,7 +277,11 @@ pub(crate) fn dot(a: &[f64], b: &[f64], parallel: bool) -> f64 {
 /// `r = b - A x`, returns `r . r`.
 pub(crate) fn residual<C: ColIdx>(
     a: CsrView<'_, C>,
-    b: &[f64], x: &[f64], r: &mut [f64], parallel: bool) -> f64 {
+    b: &[f64],
+    x: &[f64],
+    r: &mut [f64],
+    parallel: bool,
+) -> f64 {
     let chunk = |c: usize, rc: &mut [f64]| -> f64 {
         let first = c * CHUNK;
         spmv_rows(a, first, x, rc);

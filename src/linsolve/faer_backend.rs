@@ -8,7 +8,9 @@ use faer::matrix_free::conjugate_gradient::{
 };
 use faer::matrix_free::InitialGuessStatus;
 use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, LltRef, SymbolicCholesky};
-use faer::sparse::{SparseColMatRef, SparseRowMatRef, SymbolicSparseColMatRef, SymbolicSparseRowMatRef};
+use faer::sparse::{
+    SparseColMatRef, SparseRowMatRef, SymbolicSparseColMatRef, SymbolicSparseRowMatRef,
+};
 use faer::{Col, Conj, MatMut, MatRef, Par, Side};
 
 use super::csr::CsrMatrix;
@@ -49,7 +51,8 @@ impl CholeskyCache {
         x: &mut [f64],
         par: Par,
     ) -> Result<(), SolveError> {
-        let same_pattern = self.symbolic.is_some() && self.row_ptr == a.row_ptr && self.col == a.col;
+        let same_pattern =
+            self.symbolic.is_some() && self.row_ptr == a.row_ptr && self.col == a.col;
         let mat = as_csc(a);
         if !same_pattern {
             let sym = factorize_symbolic_cholesky(
@@ -123,7 +126,16 @@ pub fn faer_cg(
     let mut mem = MemBuffer::new(conjugate_gradient_scratch(precond, mat, 1, par));
     let rhs = MatRef::from_column_major_slice(b, a.n, 1);
     let out = MatMut::from_column_major_slice_mut(x, a.n, 1);
-    match conjugate_gradient(out, precond, mat, rhs, params, |_| {}, par, MemStack::new(&mut mem)) {
+    match conjugate_gradient(
+        out,
+        precond,
+        mat,
+        rhs,
+        params,
+        |_| {},
+        par,
+        MemStack::new(&mut mem),
+    ) {
         Ok(info) => Ok((info.iter_count, info.rel_residual)),
         Err(CgError::NoConvergence { rel_residual, .. }) => Err(SolveError::NotConverged {
             iterations: max_iterations,

@@ -137,7 +137,7 @@ impl Ic0 {
             }
             let aii = diag_vals[i];
             let mut piv = aii - sq;
-            if !(piv > 1e-12 * aii) {
+            if piv.is_nan() || piv <= 1e-12 * aii {
                 piv = aii;
                 self.pivot_fixes += 1;
             }

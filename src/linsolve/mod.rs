@@ -12,9 +12,15 @@
 //!   cached while the pattern does not change.
 //!
 //! faer's own `matrix_free::conjugate_gradient` is available as [`faer_cg`] for
-//! comparison (see `benches/linsolve.rs`); it is slower per iteration for a single right
-//! hand side (block-CG bookkeeping and no fused kernels), so the hand-written PCG is the
-//! production path.
+//! comparison (see `benches/linsolve.rs`); with the same Jacobi preconditioner and the
+//! same iteration count it was 1.2x (3D) to 3x (2D) slower single-threaded (block-CG
+//! bookkeeping with a small pivoted Cholesky per iteration, no fused kernels, 64-bit
+//! indices), so the hand-written PCG is the production path. The sparse Cholesky is
+//! 5-60x slower than PCG at these sizes (symbolic analysis + fill every step, since the
+//! pattern changes) and is meant as a reference / fallback for small or very
+//! ill-conditioned systems.
+//!
+//! Default: CG + Jacobi, tolerance 1e-8 (relative), 2000 iterations.
 
 mod csr;
 mod faer_backend;
@@ -29,20 +35,26 @@ pub use ic0::Ic0;
 use csr::{dot, residual, spmv_dot, update_p, update_xr, ColIdx, CsrView};
 
 /// Preconditioner for [`Method::Cg`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Preconditioner {
-    /// Diagonal scaling.
-    Jacobi,
-    /// Incomplete Cholesky with zero fill-in.
+    /// Diagonal scaling (default: no setup cost, fully parallel; see `benches/linsolve.rs`).
     #[default]
+    Jacobi,
+    /// Incomplete Cholesky with zero fill-in: ~4x fewer iterations than Jacobi, but the
+    /// factorisation costs ~10 (2D) to ~35 (3D) SpMVs and its triangular solves are
+    /// sequential, so it only wins on ill-conditioned 2D systems from a cold start.
     Ic0,
     /// Plain CG.
     None,
 }
 
 /// Linear solver method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
     /// Preconditioned conjugate gradient.
@@ -70,7 +82,7 @@ impl Default for SolverParams {
     fn default() -> Self {
         Self {
             method: Method::Cg,
-            preconditioner: Preconditioner::Ic0,
+            preconditioner: Preconditioner::Jacobi,
             tolerance: 1e-8,
             max_iterations: 2000,
             parallel_threshold: 20_000,
@@ -94,7 +106,9 @@ pub struct SolveInfo {
 pub enum SolveError {
     /// Iteration limit reached; `x` holds the last iterate (the CG iterate with the
     /// smallest A-norm error so far), whose relative residual is `residual`.
-    #[error("PPE solver did not converge: {iterations} iterations, relative residual {residual:e}")]
+    #[error(
+        "PPE solver did not converge: {iterations} iterations, relative residual {residual:e}"
+    )]
     NotConverged { iterations: usize, residual: f64 },
     /// NaN or infinity in the matrix, right-hand side or warm start (`x` untouched).
     #[error("non-finite value in PPE matrix, right-hand side or initial guess")]
@@ -172,7 +186,7 @@ impl PpeSolver {
         self.inv_diag.resize(n, 0.0);
         for i in 0..n {
             let d = a.diagonal_entry(i);
-            if !(d > 0.0) {
+            if d.is_nan() || d <= 0.0 {
                 return Err(SolveError::BadDiagonal { row: i });
             }
             self.inv_diag[i] = 1.0 / d;
@@ -297,9 +311,15 @@ impl PpeSolver {
                 }
                 let alpha = rz / pq;
                 let (rr_new, rz_jac) = match pre {
-                    Preconditioner::Jacobi => {
-                        update_xr(alpha, x, r, p, q, Some((&inv_diag[..], &mut z[..])), parallel)
-                    }
+                    Preconditioner::Jacobi => update_xr(
+                        alpha,
+                        x,
+                        r,
+                        p,
+                        q,
+                        Some((&inv_diag[..], &mut z[..])),
+                        parallel,
+                    ),
                     _ => update_xr(alpha, x, r, p, q, None, parallel),
                 };
                 iterations += 1;

@@ -65,7 +65,10 @@ fn rel_residual(a: &CsrMatrix, b: &[f64], x: &[f64]) -> f64 {
 }
 
 fn max_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).abs())
+        .fold(0.0, f64::max)
 }
 
 fn max_abs(a: &[f64]) -> f64 {
@@ -186,7 +189,9 @@ fn cholesky_matches_cg_and_caches_symbolic() {
         let mut x2 = vec![0.0; s.a.n];
         solver.solve(&a2, &s.b, &mut x2, &chol()).unwrap();
         assert_eq!(solver.cholesky.symbolic_count, 1);
-        assert!(max_diff(&x2.iter().map(|v| v * 2.0).collect::<Vec<_>>(), &xc) <= 1e-10 * max_abs(&xc));
+        assert!(
+            max_diff(&x2.iter().map(|v| v * 2.0).collect::<Vec<_>>(), &xc) <= 1e-10 * max_abs(&xc)
+        );
     }
 }
 
@@ -220,17 +225,30 @@ fn non_finite_input_rejected() {
     let s = mps_lattice(2, 10, 1e-3, 9);
     let mut solver = PpeSolver::new();
     let n = s.a.n;
-    for params in [cg(Preconditioner::Jacobi, 1e-8), cg(Preconditioner::Ic0, 1e-8), chol()] {
+    for params in [
+        cg(Preconditioner::Jacobi, 1e-8),
+        cg(Preconditioner::Ic0, 1e-8),
+        chol(),
+    ] {
         let mut b = s.b.clone();
         b[3] = f64::NAN;
         let mut x = vec![0.0; n];
-        assert_eq!(solver.solve(&s.a, &b, &mut x, &params), Err(SolveError::NonFinite));
+        assert_eq!(
+            solver.solve(&s.a, &b, &mut x, &params),
+            Err(SolveError::NonFinite)
+        );
         let mut a = s.a.clone();
         a.val[5] = f64::INFINITY;
-        assert_eq!(solver.solve(&a, &s.b, &mut x, &params), Err(SolveError::NonFinite));
+        assert_eq!(
+            solver.solve(&a, &s.b, &mut x, &params),
+            Err(SolveError::NonFinite)
+        );
         let mut x = vec![0.0; n];
         x[0] = f64::NAN;
-        assert_eq!(solver.solve(&s.a, &s.b, &mut x, &params), Err(SolveError::NonFinite));
+        assert_eq!(
+            solver.solve(&s.a, &s.b, &mut x, &params),
+            Err(SolveError::NonFinite)
+        );
     }
 }
 
@@ -292,16 +310,39 @@ fn ic0_is_exact_without_fill() {
 fn parallel_result_is_bitwise_identical() {
     let s = mps_lattice_n(2, 9000, 1e-3, 10);
     let mut solver = PpeSolver::new();
-    for params in [cg(Preconditioner::Jacobi, 1e-9), cg(Preconditioner::Ic0, 1e-9), cg(Preconditioner::None, 1e-9)] {
+    for params in [
+        cg(Preconditioner::Jacobi, 1e-9),
+        cg(Preconditioner::Ic0, 1e-9),
+        cg(Preconditioner::None, 1e-9),
+    ] {
         let mut xs = vec![0.0; s.a.n];
         let is = solver
-            .solve(&s.a, &s.b, &mut xs, &SolverParams { parallel_threshold: usize::MAX, ..params })
+            .solve(
+                &s.a,
+                &s.b,
+                &mut xs,
+                &SolverParams {
+                    parallel_threshold: usize::MAX,
+                    ..params
+                },
+            )
             .unwrap();
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(3)
+            .build()
+            .unwrap();
         let mut xp = vec![0.0; s.a.n];
         let ip = pool
             .install(|| {
-                solver.solve(&s.a, &s.b, &mut xp, &SolverParams { parallel_threshold: 0, ..params })
+                solver.solve(
+                    &s.a,
+                    &s.b,
+                    &mut xp,
+                    &SolverParams {
+                        parallel_threshold: 0,
+                        ..params
+                    },
+                )
             })
             .unwrap();
         assert_eq!(is, ip);
@@ -321,7 +362,11 @@ fn matrix_reuse_and_mul_vec() {
     assert_eq!(y1, y2);
     let cap = a.col.capacity();
     let rows: Vec<Vec<(usize, f64)>> = (0..a.n)
-        .map(|i| (a.row_ptr[i]..a.row_ptr[i + 1]).map(|k| (a.col[k], a.val[k])).collect())
+        .map(|i| {
+            (a.row_ptr[i]..a.row_ptr[i + 1])
+                .map(|k| (a.col[k], a.val[k]))
+                .collect()
+        })
         .collect();
     a.clear();
     for r in rows.iter().rev().collect::<Vec<_>>().into_iter().rev() {
@@ -344,5 +389,8 @@ fn faer_cg_reference_agrees() {
         .solve(&s.a, &s.b, &mut y, &cg(Preconditioner::Jacobi, 1e-10))
         .unwrap();
     assert!(max_diff(&x, &y) <= 1e-7 * max_abs(&y));
-    assert!((it_faer as i64 - info.iterations as i64).abs() <= 3, "{it_faer} vs {info:?}");
+    assert!(
+        (it_faer as i64 - info.iterations as i64).abs() <= 3,
+        "{it_faer} vs {info:?}"
+    );
 }
