@@ -11,7 +11,11 @@ fn circle(r0: f64) -> impl Fn(&Vector<2>) -> (f64, Vector<2>) + Sync {
 }
 
 fn sphere(r0: f64) -> impl Fn(&Vector<3>) -> (f64, Vector<3>) + Sync {
-    move |x: &Vector<3>| ((r0 * r0 - x.norm_squared()) / (2.0 * r0), -x / r0)
+    // Signed distance, fluid inside.
+    move |x: &Vector<3>| {
+        let r = x.norm().max(1e-300);
+        (r0 - r, -x / r)
+    }
 }
 
 fn print_stats(name: &str, s: &SpacingStats) {
@@ -44,15 +48,19 @@ fn check_band<const D: usize, F: ImplicitField<D>>(
 /// The paper's test: circle wall x^2 + y^2 = 0.4^2, fluid inside, l = 0.01,
 /// r_e = 3.1 l, T = 1.5 r_e.
 ///
-/// Measured (seed default, 100 + 100 iterations; `cargo test --release -- --nocapture`),
+/// Measured (default settings and seed, 100 + 100 relaxation iterations; `cargo test
+/// --release --lib boundary::dummy -- --nocapture`, 54 ms in release), nearest-neighbour
 /// distances in units of l = 0.01:
 /// ```text
-///      surface raw: n=   251 mean=1.0001 cv=0.0042 min=0.9846 close=0
-///  surface relaxed: n=   251 mean=1.0014 cv=0.0000 min=1.0014 close=0
-///       volume raw: n=  1107 mean=0.7928 cv=0.1219 min=0.6000 close=0.5682
-///   volume relaxed: n=  1107 mean=0.9976 cv=0.0465 min=0.8500 close=0
+///                    n     mean    cv      min    frac < 0.8 l
+///  surface raw      251   0.86    0.165   0.66   0.36
+///  surface relaxed  251   1.00    0.039   0.93   0
+///  volume raw      1178   0.86    0.114   0.74   0.33
+///  volume relaxed  1178   0.98    0.038   0.87   0
+///  all relaxed     1429   0.98    0.039   0.87   0
 /// ```
-/// (surface + volume relaxed: see the test output; the surface counts 251 = 2 pi 0.4 / l.)
+/// 251 = round(2 pi 0.4 / l); 1178 = round(V / l^2) for the band l/2 <= d <= T of this
+/// field's first-order distance. "Raw" is Poisson disk + elimination to the lattice count.
 #[test]
 fn circle_2d_paper_case() {
     let l = 0.01;
@@ -67,9 +75,15 @@ fn circle_2d_paper_case() {
 
     let circumference = std::f64::consts::TAU * 0.4;
     assert_eq!(st.surface_raw.len(), (circumference / l).round() as usize);
-    let annulus = std::f64::consts::PI * ((0.4 + t).powi(2) - (0.4 + 0.5 * l).powi(2));
+    // First-order distance of this field: d = (rho^2 - R^2) / (2 rho) => rho = d + sqrt(d^2 + R^2).
+    let rho = |d: f64| d + (d * d + 0.16f64).sqrt();
+    let annulus = std::f64::consts::PI * (rho(t).powi(2) - rho(0.5 * l).powi(2));
     let nv = st.volume_relaxed.len() as f64;
-    assert!((nv * l * l / annulus - 1.0).abs() < 0.01, "{nv} vs {}", annulus / (l * l));
+    assert!(
+        (nv * l * l / annulus - 1.0).abs() < 0.01,
+        "{nv} vs {}",
+        annulus / (l * l)
+    );
 
     let sr = spacing_stats(&st.surface_raw, l);
     let ss = spacing_stats(&st.surface_relaxed, l);
@@ -101,9 +115,14 @@ fn circle_2d_paper_case() {
 
 /// Sphere r = 0.2 with l = 0.02, fluid inside, T = 1.5 * 3.1 l.
 ///
-/// Measured (distances in units of l = 0.02):
+/// Measured (defaults; about 2 s in release on 2 shared cores), distances in units of
+/// l = 0.02:
 /// ```text
-///      surface raw: see test output
+///                    n     mean    cv      min    frac < 0.8 l
+///  surface raw     1259   0.81    0.095   0.69   0.53
+///  surface relaxed 1259   0.99    0.039   0.88   0
+///  volume raw      8322   0.86    0.073   0.77   0.14
+///  volume relaxed  8322   0.995   0.037   0.86   0
 /// ```
 #[test]
 fn sphere_3d() {
@@ -119,10 +138,18 @@ fn sphere_3d() {
 
     let area = 4.0 * std::f64::consts::PI * 0.04;
     let ns = st.surface_relaxed.len() as f64;
-    assert!((ns * l * l / area - 1.0).abs() < 0.01, "{ns} vs {}", area / (l * l));
+    assert!(
+        (ns * l * l / area - 1.0).abs() < 0.01,
+        "{ns} vs {}",
+        area / (l * l)
+    );
     let shell = 4.0 / 3.0 * std::f64::consts::PI * ((0.2 + t).powi(3) - (0.2 + 0.5 * l).powi(3));
     let nv = st.volume_relaxed.len() as f64;
-    assert!((nv * l.powi(3) / shell - 1.0).abs() < 0.01, "{nv} vs {}", shell / l.powi(3));
+    assert!(
+        (nv * l.powi(3) / shell - 1.0).abs() < 0.01,
+        "{nv} vs {}",
+        shell / l.powi(3)
+    );
 
     let sr = spacing_stats(&st.surface_raw, l);
     let ss = spacing_stats(&st.surface_relaxed, l);
@@ -158,9 +185,11 @@ fn number_density<const D: usize>(pts: &[Vector<D>], x: &Vector<D>, re: f64) -> 
 /// Flat floor `f = y` (2D): per unit length, relaxed Poisson dummies vs the lattice.
 ///
 /// The lattice (layers y = 0, -l, ..., -4l for T = 4.65 l) has 5 dummies per l; the
-/// Poisson arrangement has `1 + (T - l/2)/l = 5.15`. Measured in the window x in [0.2, 0.8]
-/// and the wall's number density seen from fluid points at height y (MPS weight,
-/// r_e = 3.1 l), see the test output.
+/// Poisson arrangement has `1 + (T - l/2)/l = 5.15`. Measured in the window x in [0.2, 0.8]:
+/// 5.117 per l (lattice 5.000, +2.3%), 3.067 per l within d < 2.5 l (lattice 3.000); wall
+/// number density (MPS weight, r_e = 3.1 l) averaged over fluid points at height y,
+/// Poisson / lattice: 1.024 at y = l/2, 1.014 at y = l, 1.029 at y = 2 l.
+/// 3D (next test): 5.060 per l^2 (lattice 5), density ratio 1.002, 0.997, 1.005.
 #[test]
 fn flat_wall_2d_matches_lattice() {
     let l = 0.01;
