@@ -55,9 +55,14 @@ impl NeighborList {
             }
         }
         let inv = 1.0 / radius;
+        // Cap the grid so a runaway particle cannot blow up memory: coordinates are clamped
+        // to the grid, which keeps pairs within `radius` in adjacent cells (clamping is a
+        // monotone contraction), so the search stays exact, only slower.
+        let cap = ((8 * n).max(1 << 20) as f64).powf(1.0 / D as f64) as usize;
         let mut dims = [1usize; D];
         for c in 0..D {
-            dims[c] = ((hi[c] - lo[c]) * inv).floor() as usize + 1;
+            let span = ((hi[c] - lo[c]) * inv).floor();
+            dims[c] = if span.is_finite() { (span as usize + 1).min(cap) } else { cap };
         }
         let cell_coord = |x: &Vector<D>| -> [usize; D] {
             let mut k = [0usize; D];

@@ -66,6 +66,7 @@ pub fn precompute_settings<const D: usize>(scene: &Scene, settings: &Settings<D>
             d_hi: c.band[1] * l,
         },
         dummy,
+        calibrate: c.calibrate,
     }
 }
 

@@ -8,6 +8,17 @@
 //! error of the distance estimate. Grid nodes outside the band (including nodes behind the
 //! wall) take the value at the band edge along their normal: `x' = x_m + (d_c - d_m) n_m`
 //! with `d_c` the distance clamped to the band, `C_m = Z(x') / W(d_c)`.
+//!
+//! Two refinements keep `C_m` a measure of curvature alone (both are this project's, not
+//! the paper's text; see `docs/method.md`):
+//! - Lateral averaging: `Z` at one point depends strongly on where the nearest surface
+//!   dummies happen to lie (the weight is singular at `r = 0`), so `Zbar_m` averages `Z`
+//!   over points at the same distance within `+-l/2` along the wall, and the denominator is
+//!   the flat table averaged the same way, `Wbar(d)`.
+//! - Flat-wall calibration: a sampled arrangement need not reproduce the lattice's density
+//!   exactly (Poisson-disk sets come out a few percent denser near the wall), so `C_m` is
+//!   divided by `B(d) = Zbar_flat(d) / Wbar(d)` measured with the same arrangement behind a
+//!   flat wall. A flat wall then gets `C = 1` whatever the arrangement.
 
 use super::flat_wall::FlatWallTable;
 use crate::geometry::{Aabb, ImplicitField, Vector};
@@ -44,6 +55,8 @@ impl<const D: usize> CorrectionGrid<D> {
         region: &Aabb<D>,
         h: f64,
         band: CorrectionBand,
+        calibration: &FlatCalibration,
+        l: f64,
     ) -> Self
     where
         F: ImplicitField<D>,
@@ -57,11 +70,6 @@ impl<const D: usize> CorrectionGrid<D> {
         }
         let total: usize = dims.iter().product();
         let grid = PointGrid::new(dummies, re);
-        let z_at = |x: &Vector<D>| {
-            let mut z = 0.0;
-            grid.for_each_within(x, re, |b| z += weight((b - x).norm(), re));
-            z
-        };
         let values: Vec<f64> = (0..total)
             .into_par_iter()
             .map(|idx| {
@@ -83,9 +91,9 @@ impl<const D: usize> CorrectionGrid<D> {
                 }
                 let dc = s.clamp(band.d_lo, band.d_hi);
                 let xp = x + n * (dc - s);
-                let w = table.density(dc);
+                let w = table.mean_density(dc) * calibration.eval(dc);
                 if w > 0.0 {
-                    z_at(&xp) / w
+                    lateral_mean_z(&grid, &xp, &n, l, re) / w
                 } else {
                     1.0
                 }
@@ -145,5 +153,155 @@ impl<const D: usize> CorrectionGrid<D> {
             }
             (x, self.values[idx])
         })
+    }
+}
+
+/// `Z` at `x` from the dummies in `grid`.
+fn z_at<const D: usize>(grid: &PointGrid<D>, x: &Vector<D>, re: f64) -> f64 {
+    let mut z = 0.0;
+    grid.for_each_within(x, re, |b| z += weight((b - x).norm(), re));
+    z
+}
+
+/// Offsets per tangential axis of the lateral average.
+const LATERAL: usize = 8;
+
+/// `Zbar`: `Z` averaged over points within `+-l/2` of `x` along the wall's tangent plane
+/// (normal `n`), `LATERAL^(D-1)` points. Over so short a stretch the wall's curvature
+/// changes the distance by `l^2 / (8 R)`, negligible for `R >> l`.
+pub fn lateral_mean_z<const D: usize>(grid: &PointGrid<D>, x: &Vector<D>, n: &Vector<D>, l: f64, re: f64) -> f64 {
+    let tangents = tangent_basis(n);
+    let total = LATERAL.pow(D as u32 - 1);
+    let mut sum = 0.0;
+    for idx in 0..total {
+        let mut rest = idx;
+        let mut p = *x;
+        for t in tangents.iter().take(D - 1) {
+            let s = ((rest % LATERAL) as f64 + 0.5) / LATERAL as f64 - 0.5;
+            rest /= LATERAL;
+            p += t * (s * l);
+        }
+        sum += z_at(grid, &p, re);
+    }
+    sum / total as f64
+}
+
+/// Unit vectors spanning the plane normal to `n` (one in 2D, two in 3D).
+fn tangent_basis<const D: usize>(n: &Vector<D>) -> [Vector<D>; 2] {
+    let mut out = [Vector::<D>::zeros(); 2];
+    if D == 2 {
+        out[0][0] = -n[1];
+        out[0][1] = n[0];
+    } else {
+        // Gram-Schmidt from the axis least aligned with n.
+        let mut k = 0;
+        for c in 0..D {
+            if n[c].abs() < n[k].abs() {
+                k = c;
+            }
+        }
+        let mut a = Vector::<D>::zeros();
+        a[k] = 1.0;
+        let t1 = (a - n * n.dot(&a)).normalize();
+        // t2 = n x t1
+        let mut t2 = Vector::<D>::zeros();
+        t2[0] = n[1] * t1[2] - n[2] * t1[1];
+        t2[1] = n[2] * t1[0] - n[0] * t1[2];
+        t2[2] = n[0] * t1[1] - n[1] * t1[0];
+        out[0] = t1;
+        out[1] = t2;
+    }
+    out
+}
+
+/// The flat wall `f = x_{D-1}` (fluid above), used for the calibration.
+pub struct FlatField;
+
+impl<const D: usize> ImplicitField<D> for FlatField {
+    fn eval(&self, x: &Vector<D>) -> (f64, Vector<D>) {
+        let mut g = Vector::<D>::zeros();
+        g[D - 1] = 1.0;
+        (x[D - 1], g)
+    }
+}
+
+/// The flat-wall calibration `B(d) = Zbar_flat(d) / Wbar(d)` of a dummy arrangement,
+/// tabulated over the band.
+#[derive(Clone, Debug)]
+pub struct FlatCalibration {
+    d: Vec<f64>,
+    ratio: Vec<f64>,
+}
+
+impl FlatCalibration {
+    /// No calibration (`B = 1`).
+    pub fn identity() -> Self {
+        Self {
+            d: vec![0.0],
+            ratio: vec![1.0],
+        }
+    }
+
+    /// Measure `B(d)` for dummies placed behind the flat wall `f = x_{D-1}` by `place`
+    /// (which receives the wall and the region to fill).
+    pub fn measure<const D: usize, P>(table: &FlatWallTable, band: CorrectionBand, l: f64, thickness: f64, place: P) -> Self
+    where
+        P: Fn(&FlatField, &Aabb<D>) -> Vec<Vector<D>>,
+    {
+        let re = table.re();
+        let up = D - 1;
+        let flat = FlatField;
+        let half = if D == 2 { 40.0 * l } else { 10.0 * l };
+        let mut lo = Vector::<D>::repeat(-half);
+        let mut hi = Vector::<D>::repeat(half);
+        lo[up] = -(thickness + l);
+        hi[up] = re + l;
+        let dummies = place(&flat, &Aabb::new(lo, hi));
+        let grid = PointGrid::new(&dummies, re);
+        let mut n = Vector::<D>::zeros();
+        n[up] = 1.0;
+        let inner = half - re - l;
+        let lateral: usize = if D == 2 { 24 } else { 5 };
+        let samples = 24;
+        let mut d = Vec::with_capacity(samples);
+        let mut ratio = Vec::with_capacity(samples);
+        for k in 0..samples {
+            let dk = band.d_lo + (band.d_hi - band.d_lo) * k as f64 / (samples - 1) as f64;
+            let mut z = 0.0;
+            let mut count = 0;
+            for a in 0..lateral.pow(D as u32 - 1) {
+                let mut x = Vector::<D>::zeros();
+                let mut rest = a;
+                for c in 0..D - 1 {
+                    x[c] = -inner + 2.0 * inner * ((rest % lateral) as f64 + 0.5) / lateral as f64;
+                    rest /= lateral;
+                }
+                x[up] = dk;
+                z += lateral_mean_z(&grid, &x, &n, l, re);
+                count += 1;
+            }
+            d.push(dk);
+            ratio.push(z / count as f64 / table.mean_density(dk));
+        }
+        Self { d, ratio }
+    }
+
+    /// `B(d)`, linear between samples, constant beyond the ends.
+    pub fn eval(&self, d: f64) -> f64 {
+        let n = self.d.len();
+        if n == 1 || d <= self.d[0] {
+            return self.ratio[0];
+        }
+        if d >= self.d[n - 1] {
+            return self.ratio[n - 1];
+        }
+        let k = self.d.partition_point(|&x| x <= d) - 1;
+        let t = (d - self.d[k]) / (self.d[k + 1] - self.d[k]);
+        self.ratio[k] * (1.0 - t) + self.ratio[k + 1] * t
+    }
+
+    /// The tabulated `(d, B(d))` pairs.
+    pub fn samples(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.d.iter().copied().zip(self.ratio.iter().copied())
     }
 }

@@ -30,6 +30,10 @@ pub struct FlatWallValues {
     pub t_tt: f64,
 }
 
+/// Lateral offsets (fractions of `l`) used to average `W` over a particle's position
+/// relative to the dummy columns: `K^(D-1)` points of a regular grid in `[0, 1)`.
+const LATERAL_SAMPLES: usize = 8;
+
 impl FlatWallValues {
     fn lerp(&self, o: &Self, t: f64) -> Self {
         let m = |a: f64, b: f64| a + (b - a) * t;
@@ -61,6 +65,8 @@ pub struct FlatWallTable {
     d_min: f64,
     step: f64,
     values: Vec<FlatWallValues>,
+    /// `W` averaged over lateral positions, `Wbar(d)`.
+    mean_density: Vec<f64>,
 }
 
 /// Number of table intervals.
@@ -75,12 +81,30 @@ impl FlatWallTable {
         let values = (0..=TABLE_INTERVALS)
             .map(|k| flat_wall_sums::<D>(l, re, d_min + step * k as f64))
             .collect();
+        let mean_density = (0..=TABLE_INTERVALS)
+            .map(|k| flat_wall_mean_density::<D>(l, re, d_min + step * k as f64))
+            .collect();
         Self {
             re,
             d_min,
             step,
             values,
+            mean_density,
         }
+    }
+
+    /// `Wbar(d)`: the flat-wall density averaged over the particle's lateral position
+    /// relative to the dummy columns (what a wall of randomly placed dummies gives on
+    /// average, and the denominator of the curved-wall correction).
+    #[inline]
+    pub fn mean_density(&self, d: f64) -> f64 {
+        if d >= self.re {
+            return 0.0;
+        }
+        let s = ((d.max(self.d_min) - self.d_min) / self.step).min(TABLE_INTERVALS as f64);
+        let k = (s as usize).min(TABLE_INTERVALS - 1);
+        let t = s - k as f64;
+        self.mean_density[k] * (1.0 - t) + self.mean_density[k + 1] * t
     }
 
     /// Effective radius the table was built for.
@@ -111,10 +135,32 @@ impl FlatWallTable {
     }
 }
 
+/// `W(d)` averaged over `LATERAL_SAMPLES^(D-1)` lateral offsets of the particle.
+pub fn flat_wall_mean_density<const D: usize>(l: f64, re: f64, d: f64) -> f64 {
+    let k = LATERAL_SAMPLES;
+    let total = k.pow(D as u32 - 1);
+    let mut sum = 0.0;
+    for idx in 0..total {
+        let mut rest = idx;
+        let mut off = [0.0; 2];
+        for o in off.iter_mut().take(D - 1) {
+            *o = ((rest % k) as f64 + 0.5) / k as f64 * l;
+            rest /= k;
+        }
+        sum += flat_wall_sums_at::<D>(l, re, d, off).density;
+    }
+    sum / total as f64
+}
+
 /// Direct sums over the dummy lattice behind a flat wall for a particle at distance `d`
 /// above the wall, aligned with a lattice column (the rest state of a fluid lattice).
 pub fn flat_wall_sums<const D: usize>(l: f64, re: f64, d: f64) -> FlatWallValues {
-    let k_lat = (re / l).ceil() as i64;
+    flat_wall_sums_at::<D>(l, re, d, [0.0; 2])
+}
+
+/// The same for a particle offset laterally by `offset` from the column.
+fn flat_wall_sums_at<const D: usize>(l: f64, re: f64, d: f64, offset: [f64; 2]) -> FlatWallValues {
+    let k_lat = (re / l).ceil() as i64 + 1;
     let side = (2 * k_lat + 1) as usize;
     let lateral = side.pow(D as u32 - 1);
     let rows = (re / l).floor() as i64 + 1;
@@ -126,7 +172,7 @@ pub fn flat_wall_sums<const D: usize>(l: f64, re: f64, d: f64) -> FlatWallValues
             let mut t2 = 0.0;
             let mut t_first = 0.0;
             for c in 0..D - 1 {
-                let off = ((rest % side) as i64 - k_lat) as f64 * l;
+                let off = ((rest % side) as i64 - k_lat) as f64 * l - offset[c];
                 rest /= side;
                 t2 += off * off;
                 if c == 0 {

@@ -6,7 +6,7 @@ pub mod flat_wall;
 pub use flat_wall::{FlatWallTable, FlatWallValues};
 pub mod corrected;
 
-pub use corrected::{CorrectionBand, CorrectionGrid};
+pub use corrected::{CorrectionBand, CorrectionGrid, FlatCalibration};
 pub mod precompute;
 
 pub use precompute::{precompute, PrecomputeSettings, Precomputed};

@@ -1,7 +1,7 @@
 //! The corrected model's precomputation, end to end: dummy particles on and behind the
 //! wall (Kanetsuki & Nakata, Sec. 3), then the `C_m` grid (Sec. 2.2).
 
-use super::corrected::{CorrectionBand, CorrectionGrid};
+use super::corrected::{CorrectionBand, CorrectionGrid, FlatCalibration};
 use super::dummy::{place_dummies, Arrangement, DummySettings};
 use super::flat_wall::FlatWallTable;
 use crate::geometry::{Aabb, ImplicitField, Vector};
@@ -16,6 +16,8 @@ pub struct PrecomputeSettings {
     /// Band of direct `C_m` evaluation [m].
     pub band: CorrectionBand,
     pub dummy: DummySettings,
+    /// Divide `C_m` by the arrangement's flat-wall ratio `B(d)` (see `corrected`).
+    pub calibrate: bool,
 }
 
 /// A finished precomputation.
@@ -25,6 +27,7 @@ pub struct Precomputed<const D: usize> {
     /// Seconds spent placing dummies and filling the grid.
     pub dummy_seconds: f64,
     pub grid_seconds: f64,
+    pub calibration: FlatCalibration,
 }
 
 /// Place dummies within `region` (the fluid domain's box) and compute `C_m` there.
@@ -43,6 +46,14 @@ where
     let reach = settings.dummy.thickness + table.re();
     let dummies = place_dummies(wall, &region.inflated(reach), &settings.dummy, settings.arrangement);
     let all: Vec<Vector<D>> = dummies.all().copied().collect();
+    let l = settings.dummy.spacing;
+    let calibration = if settings.calibrate {
+        FlatCalibration::measure::<D, _>(table, settings.band, l, settings.dummy.thickness, |w, r| {
+            place_dummies(w, r, &settings.dummy, settings.arrangement).all().copied().collect()
+        })
+    } else {
+        FlatCalibration::identity()
+    };
     let t1 = Instant::now();
     let grid = CorrectionGrid::build(
         wall,
@@ -52,11 +63,14 @@ where
         &region.inflated(settings.grid_spacing),
         settings.grid_spacing,
         settings.band,
+        &calibration,
+        l,
     );
     Precomputed {
         grid,
         dummy_count: all.len(),
         dummy_seconds: (t1 - t0).as_secs_f64(),
         grid_seconds: t1.elapsed().as_secs_f64(),
+        calibration,
     }
 }

@@ -35,6 +35,8 @@ pub struct StepStats {
 pub enum StepError {
     #[error("pressure solve failed at step {step}: {source}")]
     Pressure { step: usize, source: SolveError },
+    #[error("the simulation diverged at step {step}: a particle speed is {speed} m/s")]
+    Diverged { step: usize, speed: f64 },
 }
 
 /// Particle state, structure of arrays.
@@ -289,7 +291,13 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             .velocity
             .par_iter()
             .map(|v| v.norm())
-            .reduce(|| 0.0, f64::max);
+            .reduce(|| 0.0, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) });
+        if !max_speed.is_finite() {
+            return Err(StepError::Diverged {
+                step: self.step,
+                speed: max_speed,
+            });
+        }
         self.last = StepStats {
             step: self.step,
             time: self.time,

@@ -260,6 +260,9 @@ pub struct CorrectionSection {
     pub volume_iterations: usize,
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// Divide `C_m` by the arrangement's own flat-wall ratio, so a flat wall gets `C = 1`.
+    #[serde(default = "default_true")]
+    pub calibrate: bool,
 }
 
 impl Default for CorrectionSection {
@@ -272,6 +275,7 @@ impl Default for CorrectionSection {
             surface_iterations: default_iters(),
             volume_iterations: default_iters(),
             seed: default_seed(),
+            calibrate: true,
         }
     }
 }
