@@ -56,11 +56,17 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
     let mut ys = y.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     let mut bulk = Vec::new();
     for _ in 0..3 {
-        bulk = (0..n).filter(|&i| dist[i] > re && y[i] < ys - 2.0 * re).collect();
+        bulk = (0..n)
+            .filter(|&i| dist[i] > re && y[i] < ys - 2.0 * re)
+            .collect();
         if bulk.is_empty() {
             break;
         }
-        ys = bulk.iter().map(|&i| y[i] + p_av[i] / (rho * g)).sum::<f64>() / bulk.len() as f64;
+        ys = bulk
+            .iter()
+            .map(|&i| y[i] + p_av[i] / (rho * g))
+            .sum::<f64>()
+            / bulk.len() as f64;
     }
     let y_bottom = (0..n)
         .map(|i| y[i] - dist[i].clamp(0.0, re))
@@ -72,13 +78,20 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
         if set.is_empty() {
             return 0.0;
         }
-        let s2: f64 = set.iter().map(|&i| (p[i] - rho * g * (ys - y[i])).powi(2)).sum();
+        let s2: f64 = set
+            .iter()
+            .map(|&i| (p[i] - rho * g * (ys - y[i])).powi(2))
+            .sum();
         (s2 / set.len() as f64).sqrt() / scale
     };
     let bias = if near.is_empty() {
         0.0
     } else {
-        near.iter().map(|&i| p_av[i] - rho * g * (ys - y[i])).sum::<f64>() / near.len() as f64 / scale
+        near.iter()
+            .map(|&i| p_av[i] - rho * g * (ys - y[i]))
+            .sum::<f64>()
+            / near.len() as f64
+            / scale
     };
     let mut nl = NeighborList::new();
     nl.build(&parts.position, 2.0 * l);
@@ -95,7 +108,9 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
         .map(|i| sim.wall_samples()[i].correction)
         .collect();
     let c_mean = first.iter().sum::<f64>() / first.len().max(1) as f64;
-    let c_std = (first.iter().map(|c| (c - c_mean).powi(2)).sum::<f64>() / first.len().max(1) as f64).sqrt();
+    let c_std = (first.iter().map(|c| (c - c_mean).powi(2)).sum::<f64>()
+        / first.len().max(1) as f64)
+        .sqrt();
     let report = HydrostaticReport {
         correction_mean: c_mean,
         correction_std: c_std,
@@ -107,8 +122,16 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
         bias_averaged: bias,
         rms_bulk: rms(p_av, &bulk),
         close_count,
-        close_fraction: if near.is_empty() { 0.0 } else { close_count as f64 / near.len() as f64 },
-        mean_nn_near_wall: if nns.is_empty() { 0.0 } else { nns.iter().sum::<f64>() / nns.len() as f64 / l },
+        close_fraction: if near.is_empty() {
+            0.0
+        } else {
+            close_count as f64 / near.len() as f64
+        },
+        mean_nn_near_wall: if nns.is_empty() {
+            0.0
+        } else {
+            nns.iter().sum::<f64>() / nns.len() as f64 / l
+        },
     };
     (report, near)
 }

@@ -21,7 +21,11 @@ fn register_font() {
 
 /// Blue (low) to red (high).
 fn pressure_color(v: f64, lo: f64, hi: f64) -> HSLColor {
-    let t = if hi > lo { ((v - lo) / (hi - lo)).clamp(0.0, 1.0) } else { 0.5 };
+    let t = if hi > lo {
+        ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
+    } else {
+        0.5
+    };
     HSLColor(240.0 / 360.0 * (1.0 - t), 0.9, 0.5)
 }
 
@@ -68,7 +72,12 @@ fn spacing(points: &[Vector<2>], l: f64) -> Spacing {
 }
 
 fn model_run(scene: &Scene, model: &str, average: usize) -> Result<ModelRun, RunError> {
-    let scene = Scene::parse(&scene.text, &scene.origin, &scene.name, &[("wall.model".into(), model.into())])?;
+    let scene = Scene::parse(
+        &scene.text,
+        &scene.origin,
+        &scene.name,
+        &[("wall.model".into(), model.into())],
+    )?;
     let opts = RunOptions {
         steps: None,
         average_last: average,
@@ -101,12 +110,31 @@ pub fn hydrostatic_figures(scene: &Scene, out: &Path, average: usize) -> DrawRes
     let setup = scene.build::<2>()?;
     let wall = &setup.wall;
     let bounds = correction_region(scene, wall, &setup.particles, setup.settings.re);
-    draw_pressure_fields(&out.join("fig2_pressure_field.png"), wall, &bounds, &[&flat, &corrected])?;
-    draw_near_wall(&out.join("fig3_near_wall_pressure.png"), scene, &[&flat, &corrected])?;
+    draw_pressure_fields(
+        &out.join("fig2_pressure_field.png"),
+        wall,
+        &bounds,
+        &[&flat, &corrected],
+    )?;
+    draw_near_wall(
+        &out.join("fig3_near_wall_pressure.png"),
+        scene,
+        &[&flat, &corrected],
+    )?;
     let pre = precompute_settings(scene, &setup.settings);
-    let stages = place_dummies_staged(wall, &bounds.inflated(pre.dummy.thickness + setup.settings.re), &pre.dummy);
+    let stages = place_dummies_staged(
+        wall,
+        &bounds.inflated(pre.dummy.thickness + setup.settings.re),
+        &pre.dummy,
+    );
     let l = setup.settings.spacing;
-    draw_dummies(&out.join("fig1_dummy_particles.png"), wall, &bounds, &stages, l)?;
+    draw_dummies(
+        &out.join("fig1_dummy_particles.png"),
+        wall,
+        &bounds,
+        &stages,
+        l,
+    )?;
     let report = FigureReport {
         flat: flat.report,
         corrected: corrected.report,
@@ -115,14 +143,22 @@ pub fn hydrostatic_figures(scene: &Scene, out: &Path, average: usize) -> DrawRes
         volume_raw: spacing(&stages.volume_raw, l),
         volume_relaxed: spacing(&stages.volume_relaxed, l),
     };
-    std::fs::write(out.join("report.json"), serde_json::to_string_pretty(&report)? + "\n")?;
+    std::fs::write(
+        out.join("report.json"),
+        serde_json::to_string_pretty(&report)? + "\n",
+    )?;
     Ok(report)
 }
 
 /// The wall curve `f = 0` inside `bounds`, as marching-squares segments.
 fn wall_segments(wall: &Wall<2>, lo: [f64; 2], hi: [f64; 2], n: usize) -> Vec<[(f64, f64); 2]> {
     let h = [(hi[0] - lo[0]) / n as f64, (hi[1] - lo[1]) / n as f64];
-    let f = |i: usize, j: usize| wall.value(&Vector::<2>::new(lo[0] + i as f64 * h[0], lo[1] + j as f64 * h[1]));
+    let f = |i: usize, j: usize| {
+        wall.value(&Vector::<2>::new(
+            lo[0] + i as f64 * h[0],
+            lo[1] + j as f64 * h[1],
+        ))
+    };
     let mut segs = Vec::new();
     for i in 0..n {
         for j in 0..n {
@@ -149,7 +185,12 @@ fn wall_segments(wall: &Wall<2>, lo: [f64; 2], hi: [f64; 2], n: usize) -> Vec<[(
     segs
 }
 
-fn draw_pressure_fields(path: &Path, wall: &Wall<2>, bounds: &crate::geometry::Aabb<2>, runs: &[&ModelRun]) -> DrawResult<()> {
+fn draw_pressure_fields(
+    path: &Path,
+    wall: &Wall<2>,
+    bounds: &crate::geometry::Aabb<2>,
+    runs: &[&ModelRun],
+) -> DrawResult<()> {
     let root = BitMapBackend::new(path, (1600, 900)).into_drawing_area();
     root.fill(&WHITE)?;
     let panels = root.split_evenly((1, runs.len()));
@@ -177,7 +218,11 @@ fn draw_pressure_fields(path: &Path, wall: &Wall<2>, bounds: &crate::geometry::A
             .x_label_area_size(45)
             .y_label_area_size(60)
             .build_cartesian_2d(x0..x1, y0..y1)?;
-        chart.configure_mesh().x_desc("x [m]").y_desc("y [m]").draw()?;
+        chart
+            .configure_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .draw()?;
         chart.draw_series(
             run.positions
                 .iter()
@@ -185,7 +230,10 @@ fn draw_pressure_fields(path: &Path, wall: &Wall<2>, bounds: &crate::geometry::A
                 .map(|(p, v)| Circle::new((p[0], p[1]), 2, pressure_color(*v, 0.0, hi).filled())),
         )?;
         for s in &segs {
-            chart.draw_series(LineSeries::new(s.iter().cloned(), RGBColor(230, 120, 0).stroke_width(2)))?;
+            chart.draw_series(LineSeries::new(
+                s.iter().cloned(),
+                RGBColor(230, 120, 0).stroke_width(2),
+            ))?;
         }
     }
     root.present()?;
@@ -197,7 +245,14 @@ fn draw_near_wall(path: &Path, scene: &Scene, runs: &[&ModelRun]) -> DrawResult<
     root.fill(&WHITE)?;
     let panels = root.split_evenly((1, runs.len()));
     let rho = scene.case.physics.density;
-    let g = scene.case.physics.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let g = scene
+        .case
+        .physics
+        .gravity
+        .iter()
+        .map(|v| v * v)
+        .sum::<f64>()
+        .sqrt();
     let dmax = runs.iter().map(|r| r.report.depth).fold(0.0, f64::max);
     let pmax = rho * g * dmax * 1.15;
     for (panel, run) in panels.iter().zip(runs) {
@@ -223,13 +278,21 @@ fn draw_near_wall(path: &Path, scene: &Scene, runs: &[&ModelRun]) -> DrawResult<
             .draw()?;
         chart
             .draw_series(run.near_wall.iter().map(|&i| {
-                Circle::new((ys - run.positions[i][1], run.pressure[i]), 2, RGBColor(170, 170, 170).filled())
+                Circle::new(
+                    (ys - run.positions[i][1], run.pressure[i]),
+                    2,
+                    RGBColor(170, 170, 170).filled(),
+                )
             }))?
             .label("instantaneous (last step)")
             .legend(|(x, y)| Circle::new((x, y), 3, RGBColor(170, 170, 170).filled()));
         chart
             .draw_series(run.near_wall.iter().map(|&i| {
-                Circle::new((ys - run.positions[i][1], run.pressure_average[i]), 2, BLUE.filled())
+                Circle::new(
+                    (ys - run.positions[i][1], run.pressure_average[i]),
+                    2,
+                    BLUE.filled(),
+                )
             }))?
             .label("time-averaged")
             .legend(|(x, y)| Circle::new((x, y), 3, BLUE.filled()));
@@ -265,13 +328,30 @@ fn draw_dummies(
     // Zoom on a window at the bottom of the wall, 12 l wide.
     let cx = 0.5 * (bounds.min[0] + bounds.max[0]);
     let bottom = bounds.min[1];
-    let (x0, x1, y0, y1) = (cx - 6.0 * l, cx + 6.0 * l, bottom - 8.0 * l, bottom + 4.0 * l);
+    let (x0, x1, y0, y1) = (
+        cx - 6.0 * l,
+        cx + 6.0 * l,
+        bottom - 8.0 * l,
+        bottom + 4.0 * l,
+    );
     let segs = wall_segments(wall, [x0, y0], [x1, y1], 200);
     let sets: [(&str, Vec<&Vec<Vector<2>>>); 4] = [
-        ("(a) surface Poisson-disk sampling", vec![&stages.surface_raw]),
-        ("(b) after surface relaxation", vec![&stages.surface_relaxed]),
-        ("(c) after volume Poisson-disk sampling", vec![&stages.surface_relaxed, &stages.volume_raw]),
-        ("(d) after volume relaxation", vec![&stages.surface_relaxed, &stages.volume_relaxed]),
+        (
+            "(a) surface Poisson-disk sampling",
+            vec![&stages.surface_raw],
+        ),
+        (
+            "(b) after surface relaxation",
+            vec![&stages.surface_relaxed],
+        ),
+        (
+            "(c) after volume Poisson-disk sampling",
+            vec![&stages.surface_relaxed, &stages.volume_raw],
+        ),
+        (
+            "(d) after volume relaxation",
+            vec![&stages.surface_relaxed, &stages.volume_relaxed],
+        ),
     ];
     for (panel, (title, pts)) in panels.iter().zip(sets.iter()) {
         let mut chart = ChartBuilder::on(panel)
@@ -280,9 +360,17 @@ fn draw_dummies(
             .x_label_area_size(40)
             .y_label_area_size(60)
             .build_cartesian_2d(x0..x1, y0..y1)?;
-        chart.configure_mesh().disable_mesh().x_desc("x [m]").y_desc("y [m]").draw()?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .draw()?;
         for s in &segs {
-            chart.draw_series(LineSeries::new(s.iter().cloned(), RGBColor(240, 130, 0).stroke_width(3)))?;
+            chart.draw_series(LineSeries::new(
+                s.iter().cloned(),
+                RGBColor(240, 130, 0).stroke_width(3),
+            ))?;
         }
         for set in pts {
             chart.draw_series(

@@ -24,7 +24,11 @@ pub struct LatticeConstants {
 
 /// Visit the offsets of a square (2D) or cubic (3D) lattice of spacing `l` within `radius`
 /// of the origin, the origin itself excluded.
-pub fn for_each_lattice_offset<const D: usize>(l: f64, radius: f64, mut visit: impl FnMut(Vector<D>)) {
+pub fn for_each_lattice_offset<const D: usize>(
+    l: f64,
+    radius: f64,
+    mut visit: impl FnMut(Vector<D>),
+) {
     let k = (radius / l).ceil() as i64;
     let side = (2 * k + 1) as usize;
     let total = side.pow(D as u32);

@@ -6,15 +6,15 @@
 //! [`mps::Simulation`] steps it, and [`io`] sinks receive frames. The `imps` binary is a
 //! thin `clap` front end over these calls.
 
+pub mod analysis;
 pub mod boundary;
+pub mod figures;
 pub mod geometry;
+pub mod io;
 pub mod kernel;
-pub mod neighbors;
-pub mod rng;
 pub mod linsolve;
 pub mod mps;
-pub mod scene;
-pub mod io;
+pub mod neighbors;
+pub mod rng;
 pub mod run;
-pub mod analysis;
-pub mod figures;
+pub mod scene;

@@ -7,7 +7,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "imps", version, about = "MPS fluid solver with implicitly defined walls")]
+#[command(
+    name = "imps",
+    version,
+    about = "MPS fluid solver with implicitly defined walls"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -85,13 +89,22 @@ fn main() -> ExitCode {
                 }
             };
             if !quiet {
-                let effects: Vec<String> = scene.case.effects.iter().map(|e| format!("{e:?}").to_lowercase()).collect();
+                let effects: Vec<String> = scene
+                    .case
+                    .effects
+                    .iter()
+                    .map(|e| format!("{e:?}").to_lowercase())
+                    .collect();
                 eprintln!(
                     "imps: case `{}` ({}D), wall model `{}`, effects: {}",
                     scene.name,
                     scene.case.dimension,
                     scene.case.wall.model.name(),
-                    if effects.is_empty() { "none".into() } else { effects.join(", ") }
+                    if effects.is_empty() {
+                        "none".into()
+                    } else {
+                        effects.join(", ")
+                    }
                 );
             }
             let opts = RunOptions {
@@ -139,7 +152,10 @@ fn main() -> ExitCode {
             };
             match imps::figures::hydrostatic_figures(&scene, &out, average_last) {
                 Ok(report) => {
-                    println!("{}", serde_json::to_string_pretty(&report).unwrap_or_default());
+                    println!(
+                        "{}",
+                        serde_json::to_string_pretty(&report).unwrap_or_default()
+                    );
                     ExitCode::SUCCESS
                 }
                 Err(e) => {
@@ -162,7 +178,10 @@ fn main() -> ExitCode {
             };
             match built {
                 Ok(n) => {
-                    println!("{}: ok ({}D, {} fluid particles)", scene.origin, scene.case.dimension, n);
+                    println!(
+                        "{}: ok ({}D, {} fluid particles)",
+                        scene.origin, scene.case.dimension, n
+                    );
                     ExitCode::SUCCESS
                 }
                 Err(e) => {

@@ -62,7 +62,11 @@ impl NeighborList {
         let mut dims = [1usize; D];
         for c in 0..D {
             let span = ((hi[c] - lo[c]) * inv).floor();
-            dims[c] = if span.is_finite() { (span as usize + 1).min(cap) } else { cap };
+            dims[c] = if span.is_finite() {
+                (span as usize + 1).min(cap)
+            } else {
+                cap
+            };
         }
         let cell_coord = |x: &Vector<D>| -> [usize; D] {
             let mut k = [0usize; D];
@@ -80,7 +84,8 @@ impl NeighborList {
         };
         let ncells: usize = dims.iter().product();
         self.cell_of.clear();
-        self.cell_of.extend(pos.iter().map(|x| linear(&cell_coord(x))));
+        self.cell_of
+            .extend(pos.iter().map(|x| linear(&cell_coord(x))));
         self.cell_start.clear();
         self.cell_start.resize(ncells + 1, 0);
         for &c in &self.cell_of {

@@ -47,7 +47,10 @@ pub struct RunResult<const D: usize> {
 }
 
 /// Precomputation settings of a scene.
-pub fn precompute_settings<const D: usize>(scene: &Scene, settings: &Settings<D>) -> PrecomputeSettings {
+pub fn precompute_settings<const D: usize>(
+    scene: &Scene,
+    settings: &Settings<D>,
+) -> PrecomputeSettings {
     let c = &scene.case.wall.correction;
     let l = settings.spacing;
     let mut dummy = DummySettings::new(l, c.thickness * settings.re);
@@ -67,6 +70,7 @@ pub fn precompute_settings<const D: usize>(scene: &Scene, settings: &Settings<D>
         },
         dummy,
         calibrate: c.calibrate,
+        smoothing: c.smoothing * l,
     }
 }
 
@@ -148,7 +152,8 @@ pub fn run_simulation<const D: usize>(
     } else {
         None
     };
-    let (mut it_sum, mut it_max, mut res_sum, mut res_max, mut unconverged) = (0usize, 0, 0.0, 0.0f64, 0);
+    let (mut it_sum, mut it_max, mut res_sum, mut res_max, mut unconverged) =
+        (0usize, 0, 0.0, 0.0f64, 0);
     let t0 = Instant::now();
     for k in 0..steps {
         let st = sim.step()?;
@@ -178,7 +183,10 @@ pub fn run_simulation<const D: usize>(
         if let Some(pb) = &bar {
             pb.inc(1);
             if k % 50 == 0 {
-                pb.set_message(format!("max |v| {:.3} m/s, PPE {} it", st.max_speed, st.ppe_iterations));
+                pb.set_message(format!(
+                    "max |v| {:.3} m/s, PPE {} it",
+                    st.max_speed, st.ppe_iterations
+                ));
             }
         }
     }
@@ -186,10 +194,15 @@ pub fn run_simulation<const D: usize>(
     if let Some(pb) = bar {
         pb.finish_and_clear();
     }
-    let avg: Option<Vec<f64>> = (k_avg > 0).then(|| p_sum.iter().map(|s| s / k_avg as f64).collect());
+    let avg: Option<Vec<f64>> =
+        (k_avg > 0).then(|| p_sum.iter().map(|s| s / k_avg as f64).collect());
     let mut speeds: Vec<f64> = sim.particles().velocity.iter().map(|v| v.norm()).collect();
     speeds.sort_by(|a, b| a.total_cmp(b));
-    let median_speed = if speeds.is_empty() { 0.0 } else { speeds[speeds.len() / 2] };
+    let median_speed = if speeds.is_empty() {
+        0.0
+    } else {
+        speeds[speeds.len() / 2]
+    };
     let c = sim.constants();
     let s = sim.settings();
     let summary = Summary {

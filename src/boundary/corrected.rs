@@ -56,6 +56,7 @@ impl<const D: usize> CorrectionGrid<D> {
         h: f64,
         band: CorrectionBand,
         calibration: &FlatCalibration,
+        width: f64,
         l: f64,
     ) -> Self
     where
@@ -93,7 +94,7 @@ impl<const D: usize> CorrectionGrid<D> {
                 let xp = x + n * (dc - s);
                 let w = table.mean_density(dc) * calibration.eval(dc);
                 if w > 0.0 {
-                    lateral_mean_z(&grid, &xp, &n, l, re) / w
+                    lateral_mean_z(&grid, &distance, &xp, &n, width, l, re) / w
                 } else {
                     1.0
                 }
@@ -163,23 +164,38 @@ fn z_at<const D: usize>(grid: &PointGrid<D>, x: &Vector<D>, re: f64) -> f64 {
     z
 }
 
-/// Offsets per tangential axis of the lateral average.
-const LATERAL: usize = 8;
-
-/// `Zbar`: `Z` averaged over points within `+-l/2` of `x` along the wall's tangent plane
-/// (normal `n`), `LATERAL^(D-1)` points. Over so short a stretch the wall's curvature
-/// changes the distance by `l^2 / (8 R)`, negligible for `R >> l`.
-pub fn lateral_mean_z<const D: usize>(grid: &PointGrid<D>, x: &Vector<D>, n: &Vector<D>, l: f64, re: f64) -> f64 {
+/// `Zbar`: `Z` averaged over points within `+-width/2` of `x` along the wall's tangent
+/// plane (normal `n`), 4 points per `l` and axis. Over a stretch of half-width `a` the
+/// wall's curvature changes the distance by about `a^2 / (2 R)`, small for `R >> a`.
+pub fn lateral_mean_z<const D: usize, G>(
+    grid: &PointGrid<D>,
+    distance: &G,
+    x: &Vector<D>,
+    n: &Vector<D>,
+    width: f64,
+    l: f64,
+    re: f64,
+) -> f64
+where
+    G: Fn(&Vector<D>) -> (f64, Vector<D>),
+{
+    let d_target = distance(x).0;
     let tangents = tangent_basis(n);
-    let total = LATERAL.pow(D as u32 - 1);
+    let per_axis = ((4.0 * width / l).ceil() as usize).max(1);
+    let total = per_axis.pow(D as u32 - 1);
     let mut sum = 0.0;
     for idx in 0..total {
         let mut rest = idx;
         let mut p = *x;
         for t in tangents.iter().take(D - 1) {
-            let s = ((rest % LATERAL) as f64 + 0.5) / LATERAL as f64 - 0.5;
-            rest /= LATERAL;
-            p += t * (s * l);
+            let s = ((rest % per_axis) as f64 + 0.5) / per_axis as f64 - 0.5;
+            rest /= per_axis;
+            p += t * (s * width);
+        }
+        // Back to the distance of `x` (the tangent plane leaves a curved wall).
+        let (dp, np) = distance(&p);
+        if dp.is_finite() {
+            p += np * (d_target - dp);
         }
         sum += z_at(grid, &p, re);
     }
@@ -244,13 +260,21 @@ impl FlatCalibration {
 
     /// Measure `B(d)` for dummies placed behind the flat wall `f = x_{D-1}` by `place`
     /// (which receives the wall and the region to fill).
-    pub fn measure<const D: usize, P>(table: &FlatWallTable, band: CorrectionBand, l: f64, thickness: f64, place: P) -> Self
+    pub fn measure<const D: usize, P>(
+        table: &FlatWallTable,
+        band: CorrectionBand,
+        width: f64,
+        l: f64,
+        thickness: f64,
+        place: P,
+    ) -> Self
     where
         P: Fn(&FlatField, &Aabb<D>) -> Vec<Vector<D>>,
     {
         let re = table.re();
         let up = D - 1;
         let flat = FlatField;
+        let flat_distance = |x: &Vector<D>| ImplicitField::<D>::distance_normal(&flat, x);
         let half = if D == 2 { 40.0 * l } else { 10.0 * l };
         let mut lo = Vector::<D>::repeat(-half);
         let mut hi = Vector::<D>::repeat(half);
@@ -277,7 +301,7 @@ impl FlatCalibration {
                     rest /= lateral;
                 }
                 x[up] = dk;
-                z += lateral_mean_z(&grid, &x, &n, l, re);
+                z += lateral_mean_z(&grid, &flat_distance, &x, &n, width, l, re);
                 count += 1;
             }
             d.push(dk);

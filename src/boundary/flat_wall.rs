@@ -228,7 +228,10 @@ mod tests {
             } else {
                 crate::kernel::for_each_lattice_offset::<3>(l, re, |e| visit(e[2], e.norm()));
             }
-            assert!((fluid + wall - n0).abs() < 1e-9, "D={d}: {fluid} + {wall} != {n0}");
+            assert!(
+                (fluid + wall - n0).abs() < 1e-9,
+                "D={d}: {fluid} + {wall} != {n0}"
+            );
         }
     }
 

@@ -18,6 +18,8 @@ pub struct PrecomputeSettings {
     pub dummy: DummySettings,
     /// Divide `C_m` by the arrangement's flat-wall ratio `B(d)` (see `corrected`).
     pub calibrate: bool,
+    /// Width of the lateral average of `Z` along the wall [m].
+    pub smoothing: f64,
 }
 
 /// A finished precomputation.
@@ -44,13 +46,28 @@ where
 {
     let t0 = Instant::now();
     let reach = settings.dummy.thickness + table.re();
-    let dummies = place_dummies(wall, &region.inflated(reach), &settings.dummy, settings.arrangement);
+    let dummies = place_dummies(
+        wall,
+        &region.inflated(reach),
+        &settings.dummy,
+        settings.arrangement,
+    );
     let all: Vec<Vector<D>> = dummies.all().copied().collect();
     let l = settings.dummy.spacing;
     let calibration = if settings.calibrate {
-        FlatCalibration::measure::<D, _>(table, settings.band, l, settings.dummy.thickness, |w, r| {
-            place_dummies(w, r, &settings.dummy, settings.arrangement).all().copied().collect()
-        })
+        FlatCalibration::measure::<D, _>(
+            table,
+            settings.band,
+            settings.smoothing,
+            l,
+            settings.dummy.thickness,
+            |w, r| {
+                place_dummies(w, r, &settings.dummy, settings.arrangement)
+                    .all()
+                    .copied()
+                    .collect()
+            },
+        )
     } else {
         FlatCalibration::identity()
     };
@@ -64,6 +81,7 @@ where
         settings.grid_spacing,
         settings.band,
         &calibration,
+        settings.smoothing,
         l,
     );
     Precomputed {

@@ -286,12 +286,16 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         self.correct(g);
         self.step += 1;
         self.time += dt;
-        let max_speed = self
-            .particles
-            .velocity
-            .par_iter()
-            .map(|v| v.norm())
-            .reduce(|| 0.0, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) });
+        let max_speed = self.particles.velocity.par_iter().map(|v| v.norm()).reduce(
+            || 0.0,
+            |a, b| {
+                if a.is_nan() || b.is_nan() {
+                    f64::NAN
+                } else {
+                    a.max(b)
+                }
+            },
+        );
         if !max_speed.is_finite() {
             return Err(StepError::Diverged {
                 step: self.step,
@@ -489,8 +493,12 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             }
         });
         let params = self.settings.ppe;
-        let (matrix, rhs, unknowns, solver) =
-            (&self.matrix, &self.rhs, &mut self.unknowns, &mut self.solver);
+        let (matrix, rhs, unknowns, solver) = (
+            &self.matrix,
+            &self.rhs,
+            &mut self.unknowns,
+            &mut self.solver,
+        );
         let result = self
             .timers
             .time("ppe_solve", || solver.solve(matrix, rhs, unknowns, &params));

@@ -11,7 +11,12 @@ pub struct SceneError {
 }
 
 impl SceneError {
-    pub fn new(file: &str, line: Option<usize>, key: Option<&str>, message: impl Into<String>) -> Self {
+    pub fn new(
+        file: &str,
+        line: Option<usize>,
+        key: Option<&str>,
+        message: impl Into<String>,
+    ) -> Self {
         let message: String = message.into();
         // Keep the error on one line.
         let message = message.split_whitespace().collect::<Vec<_>>().join(" ");
@@ -41,5 +46,9 @@ impl std::error::Error for SceneError {}
 
 /// 1-based line of byte offset `pos` in `text`.
 pub fn line_of(text: &str, pos: usize) -> usize {
-    text[..pos.min(text.len())].bytes().filter(|&b| b == b'\n').count() + 1
+    text[..pos.min(text.len())]
+        .bytes()
+        .filter(|&b| b == b'\n')
+        .count()
+        + 1
 }

@@ -48,7 +48,10 @@ pub fn fill_regions<const D: usize>(
         }
         let total: usize = count.iter().product();
         if total > 50_000_000 {
-            return Err(scene.error_at(&key, format!("the region would hold {total} lattice points")));
+            return Err(scene.error_at(
+                &key,
+                format!("the region would hold {total} lattice points"),
+            ));
         }
         let before = points.len();
         for idx in 0..total {

@@ -70,7 +70,10 @@ impl Scene {
             let msg = e.message().to_string();
             SceneError::new(origin, line, None, msg)
         })?;
-        let name = case.name.clone().unwrap_or_else(|| default_name.to_string());
+        let name = case
+            .name
+            .clone()
+            .unwrap_or_else(|| default_name.to_string());
         let scene = Self {
             name,
             origin: origin.to_string(),
@@ -157,11 +160,15 @@ impl Scene {
         let corr = &c.wall.correction;
         positive("wall.correction.grid_spacing", corr.grid_spacing)?;
         positive("wall.correction.thickness", corr.thickness)?;
+        positive("wall.correction.smoothing", corr.smoothing)?;
         let [lo, hi] = corr.band;
         if !(lo > 0.0 && hi > lo && hi < c.numerics.re) {
             return Err(self.error_at(
                 "wall.correction.band",
-                format!("needs 0 < d_lo < d_hi < re = {} (in l), got [{lo}, {hi}]", c.numerics.re),
+                format!(
+                    "needs 0 < d_lo < d_hi < re = {} (in l), got [{lo}, {hi}]",
+                    c.numerics.re
+                ),
             ));
         }
         if !(c.wall.table_min_distance > 0.0 && c.wall.table_min_distance < 1.0) {
@@ -169,9 +176,15 @@ impl Scene {
         }
         if let Some(b) = &c.wall.bounds {
             if b.min.len() != c.dimension || b.max.len() != c.dimension {
-                return Err(self.error_at("wall.bounds", "min and max need one entry per dimension"));
+                return Err(
+                    self.error_at("wall.bounds", "min and max need one entry per dimension")
+                );
             }
-            if b.min.iter().zip(&b.max).any(|(a, b)| !(a.is_finite() && b.is_finite() && a < b)) {
+            if b.min
+                .iter()
+                .zip(&b.max)
+                .any(|(a, b)| !(a.is_finite() && b.is_finite() && a < b))
+            {
                 return Err(self.error_at("wall.bounds", "needs finite min < max on every axis"));
             }
         }
@@ -188,7 +201,10 @@ impl Scene {
 
     /// The effects this scene asks for.
     /// The fluid domain's bounding box: `wall.bounds` when given, else the wall's own.
-    pub fn domain_bounds<const D: usize>(&self, wall: &Wall<D>) -> Option<crate::geometry::Aabb<D>> {
+    pub fn domain_bounds<const D: usize>(
+        &self,
+        wall: &Wall<D>,
+    ) -> Option<crate::geometry::Aabb<D>> {
         match &self.case.wall.bounds {
             Some(b) => Some(crate::geometry::Aabb::new(
                 crate::geometry::Vector::<D>::from_fn(|k, _| b.min[k]),
@@ -211,7 +227,10 @@ impl Scene {
     /// Build the wall, the settings and the fluid particles for dimension `D`
     /// (`D` must equal `dimension`).
     pub fn build<const D: usize>(&self) -> Result<Setup<D>, SceneError> {
-        assert_eq!(D, self.case.dimension, "Scene::build called with the wrong dimension");
+        assert_eq!(
+            D, self.case.dimension,
+            "Scene::build called with the wrong dimension"
+        );
         let c = &self.case;
         let geo = |e: crate::geometry::GeometryError| {
             let key = e.path.clone();

@@ -27,125 +27,94 @@ pub fn apply(doc: &mut DocumentMut, key: &str, raw: &str) -> Result<(), String> 
     if parts.iter().any(|p| p.is_empty()) {
         return Err("empty key segment".into());
     }
-    let value = parse_value(raw);
-    let mut item: &mut Item = doc.as_item_mut();
-    for (k, part) in parts.iter().enumerate() {
-        let last = k + 1 == parts.len();
-        if let Ok(idx) = part.parse::<usize>() {
-            item = match item {
-                Item::ArrayOfTables(a) => {
-                    let len = a.len();
-                    let t = a
-                        .get_mut(idx)
-                        .ok_or_else(|| format!("index {idx} out of range (length {len})"))?;
-                    if last {
-                        return Err("cannot replace a whole table".into());
-                    }
-                    // Re-enter as an item over the table.
-                    return set_in_table(t, &parts[k + 1..], value);
-                }
-                Item::Value(Value::Array(a)) => {
-                    let len = a.len();
-                    if last {
-                        let slot = a
-                            .get_mut(idx)
-                            .ok_or_else(|| format!("index {idx} out of range (length {len})"))?;
-                        *slot = value;
-                        return Ok(());
-                    }
-                    let v = a
-                        .get_mut(idx)
-                        .ok_or_else(|| format!("index {idx} out of range (length {len})"))?;
-                    match v {
-                        Value::InlineTable(t) => return set_in_inline(t, &parts[k + 1..], value),
-                        _ => return Err(format!("`{part}` is not a table")),
-                    }
-                }
-                _ => return Err(format!("`{part}` indexes something that is not an array")),
-            };
-        }
-        if last {
-            return set_leaf(item, part, value);
-        }
-        item = match item {
-            Item::Table(t) => t.entry(part).or_insert_with(|| Item::Table(Table::new())),
-            Item::Value(Value::InlineTable(t)) => {
-                return set_in_inline(t, &parts[k..], value);
-            }
-            _ => return Err(format!("`{part}`'s parent is not a table")),
-        };
-    }
-    Ok(())
+    set_table(doc.as_table_mut(), &parts, parse_value(raw))
 }
 
-fn set_leaf(item: &mut Item, part: &str, value: Value) -> Result<(), String> {
+fn set_item(item: &mut Item, parts: &[&str], value: Value) -> Result<(), String> {
     match item {
-        Item::Table(t) => {
-            set_table_value(t, part, value);
-            Ok(())
-        }
-        Item::Value(Value::InlineTable(t)) => set_in_inline(t, &[part], value),
-        _ => Err(format!("`{part}`'s parent is not a table")),
-    }
-}
-
-fn set_table_value(t: &mut Table, part: &str, value: Value) {
-    match t.get_mut(part) {
-        Some(Item::Value(old)) => {
-            let decor = old.decor().clone();
-            *old = value;
-            *old.decor_mut() = decor;
-        }
-        _ => {
-            t.insert(part, Item::Value(value));
-        }
-    }
-}
-
-fn set_in_table(t: &mut Table, parts: &[&str], value: Value) -> Result<(), String> {
-    let mut item = Item::Table(std::mem::take(t));
-    let r = (|| {
-        let mut cur = &mut item;
-        for (k, part) in parts.iter().enumerate() {
-            if k + 1 == parts.len() {
-                return set_leaf(cur, part, value.clone());
+        Item::Table(t) => set_table(t, parts, value),
+        Item::Value(v) => set_value(v, parts, value),
+        Item::ArrayOfTables(a) => {
+            let (first, rest) = parts.split_first().ok_or("empty key")?;
+            let idx: usize = first
+                .parse()
+                .map_err(|_| format!("`{first}` is not an index into an array of tables"))?;
+            let len = a.len();
+            let t = a
+                .get_mut(idx)
+                .ok_or_else(|| format!("index {idx} out of range (length {len})"))?;
+            if rest.is_empty() {
+                return Err("cannot replace a whole table".into());
             }
-            cur = match cur {
-                Item::Table(t) => t.entry(part).or_insert_with(|| Item::Table(Table::new())),
-                Item::Value(Value::InlineTable(t)) => return set_in_inline(t, &parts[k..], value.clone()),
-                _ => return Err(format!("`{part}`'s parent is not a table")),
-            };
+            set_table(t, rest, value)
         }
-        Ok(())
-    })();
-    if let Item::Table(back) = item {
-        *t = back;
+        Item::None => Err("no such key".into()),
     }
-    r
 }
 
-fn set_in_inline(t: &mut toml_edit::InlineTable, parts: &[&str], value: Value) -> Result<(), String> {
+fn set_table(t: &mut Table, parts: &[&str], value: Value) -> Result<(), String> {
     let (first, rest) = parts.split_first().ok_or("empty key")?;
     if rest.is_empty() {
-        t.insert(*first, value);
+        match t.get_mut(first) {
+            Some(Item::Value(old)) => {
+                let decor = old.decor().clone();
+                *old = value;
+                *old.decor_mut() = decor;
+            }
+            Some(_) => return Err(format!("`{first}` is a table, not a value")),
+            None => {
+                t.insert(first, Item::Value(value));
+            }
+        }
         return Ok(());
     }
-    match t.get_mut(first) {
-        Some(Value::InlineTable(inner)) => set_in_inline(inner, rest, value),
-        Some(_) => Err(format!("`{first}` is not a table")),
-        None => {
-            let mut inner = toml_edit::InlineTable::new();
-            set_in_inline(&mut inner, rest, value)?;
-            t.insert(*first, Value::InlineTable(inner));
-            Ok(())
+    let entry = t.entry(first).or_insert_with(|| {
+        let mut nt = Table::new();
+        nt.set_implicit(true);
+        Item::Table(nt)
+    });
+    set_item(entry, rest, value)
+}
+
+fn set_value(v: &mut Value, parts: &[&str], value: Value) -> Result<(), String> {
+    let (first, rest) = parts.split_first().ok_or("empty key")?;
+    match v {
+        Value::InlineTable(t) => {
+            if rest.is_empty() {
+                t.insert(*first, value);
+                return Ok(());
+            }
+            if t.get(first).is_none() {
+                t.insert(*first, Value::InlineTable(toml_edit::InlineTable::new()));
+            }
+            set_value(t.get_mut(first).ok_or("no such key")?, rest, value)
         }
+        Value::Array(a) => {
+            let idx: usize = first
+                .parse()
+                .map_err(|_| format!("`{first}` is not an index into an array"))?;
+            let len = a.len();
+            let slot = a
+                .get_mut(idx)
+                .ok_or_else(|| format!("index {idx} out of range (length {len})"))?;
+            if rest.is_empty() {
+                *slot = value;
+                Ok(())
+            } else {
+                set_value(slot, rest, value)
+            }
+        }
+        _ => Err(format!("`{first}`'s parent is not a table")),
     }
 }
 
 /// Byte span of the value at a dotted key (`wall.shape.radius`, `fluid.regions.0`) in a
 /// parsed document, or of its nearest existing parent, for error line numbers.
 pub fn span_of(doc: &toml_edit::Document<String>, key: &str) -> Option<Range<usize>> {
-    let parts: Vec<&str> = key.split(['.', '[', ']']).filter(|p| !p.is_empty()).collect();
+    let parts: Vec<&str> = key
+        .split(['.', '[', ']'])
+        .filter(|p| !p.is_empty())
+        .collect();
     span_table(doc.as_table(), &parts)
 }
 
@@ -183,5 +152,28 @@ fn span_value(v: &Value, parts: &[&str]) -> Option<Range<usize>> {
     match inner {
         Some(i) => span_value(i, rest).or(i.span()),
         None => v.span(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_keep_lines_and_reach_nested_values() {
+        let text = "a = 1\n[wall]\nmodel = \"corrected\" # note\n[wall.params]\nradius = { value = 0.4, min = 0.1 }\n[[r]]\nx = [1, 2]\n";
+        let mut doc: DocumentMut = text.parse().unwrap();
+        apply(&mut doc, "wall.model", "flat").unwrap();
+        apply(&mut doc, "wall.params.radius.value", "0.3").unwrap();
+        apply(&mut doc, "r.0.x.1", "5").unwrap();
+        apply(&mut doc, "numerics.dt", "0.001").unwrap();
+        let out = doc.to_string();
+        assert!(out.contains("model = \"flat\" # note"), "{out}");
+        assert!(out.contains("value = 0.3"));
+        assert!(out.contains("x = [1, 5]"));
+        assert!(out.contains("dt = 0.001"));
+        assert_eq!(out.lines().position(|l| l.starts_with("model")), Some(2));
+        assert!(apply(&mut doc, "wall", "3").is_err());
+        assert!(apply(&mut doc, "r.7.x", "3").is_err());
     }
 }

@@ -263,6 +263,13 @@ pub struct CorrectionSection {
     /// Divide `C_m` by the arrangement's own flat-wall ratio, so a flat wall gets `C = 1`.
     #[serde(default = "default_true")]
     pub calibrate: bool,
+    /// Width (in `l`) of the window along the wall over which `Z` is averaged.
+    #[serde(default = "default_smoothing")]
+    pub smoothing: f64,
+}
+
+fn default_smoothing() -> f64 {
+    1.0
 }
 
 impl Default for CorrectionSection {
@@ -276,6 +283,7 @@ impl Default for CorrectionSection {
             volume_iterations: default_iters(),
             seed: default_seed(),
             calibrate: true,
+            smoothing: default_smoothing(),
         }
     }
 }
@@ -305,7 +313,7 @@ fn default_thickness() -> f64 {
     1.5
 }
 fn default_iters() -> usize {
-    50
+    300
 }
 fn default_seed() -> u64 {
     1

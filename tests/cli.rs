@@ -1,0 +1,194 @@
+//! The command-line contract: `imps run CASE [--steps N] [--set KEY=VALUE]... [--out DIR]
+//! [--average-last K]`, the files it writes, and one-line errors for bad case files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn imps(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_imps"))
+        .args(args)
+        .output()
+        .expect("imps runs")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("imps-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn read_json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+#[test]
+fn run_writes_final_csv_and_summary() {
+    let out = tmp("run");
+    let o = imps(&[
+        "run",
+        "cases/hydrostatic_circle_tight.toml",
+        "--steps",
+        "30",
+        "--out",
+        out.to_str().unwrap(),
+        "--average-last",
+        "5",
+        "--set",
+        "wall.model=flat",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("final.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("x,y,vx,vy,p,n,p_avg"));
+    let rows: Vec<&str> = lines.collect();
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["steps"], 30);
+    assert_eq!(rows.len() as u64, s["particles"].as_u64().unwrap());
+    assert!(rows.iter().all(|r| r.split(',').count() == 7));
+    for key in [
+        "wall_seconds",
+        "ppe_iterations_mean",
+        "max_speed",
+        "escaped",
+        "non_finite",
+    ] {
+        assert!(s.get(key).is_some(), "summary.json lacks `{key}`");
+    }
+    assert_eq!(s["wall_model"], "flat");
+    assert_eq!(s["escaped"], 0);
+    assert_eq!(s["non_finite"], 0);
+    let phases = s["seconds_per_phase"].as_object().unwrap();
+    assert!(phases.contains_key("ppe_solve") && phases.contains_key("collision"));
+    // The scene has no viscosity: its phase did not run.
+    assert!(!phases.contains_key("viscosity"));
+    assert!(out.join("case.toml").exists());
+}
+
+#[test]
+fn run_without_average_has_the_plain_columns() {
+    let out = tmp("plain");
+    let o = imps(&[
+        "run",
+        "cases/hydrostatic_circle_tight.toml",
+        "--steps",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("final.csv")).unwrap();
+    assert_eq!(csv.lines().next(), Some("x,y,vx,vy,p,n"));
+    assert_eq!(
+        read_json(&out.join("summary.json"))["wall_model"],
+        "corrected"
+    );
+}
+
+#[test]
+fn every_case_passes_check() {
+    for entry in std::fs::read_dir("cases").unwrap() {
+        let p = entry.unwrap().path();
+        if p.extension().is_some_and(|e| e == "toml") {
+            let o = imps(&["check", p.to_str().unwrap()]);
+            assert!(
+                o.status.success(),
+                "{}: {}",
+                p.display(),
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+    }
+}
+
+/// A malformed case gets one line naming the file, line and key, and exit status 2.
+fn expect_error(name: &str, from: &str, to: &str, needle: &str) {
+    let base = std::fs::read_to_string("cases/hydrostatic_circle_tight.toml").unwrap();
+    assert!(
+        base.contains(from),
+        "{name}: test setup, `{from}` not in the base case"
+    );
+    let text = base.replacen(from, to, 1);
+    let dir = tmp(name);
+    let path = dir.join("case.toml");
+    std::fs::write(&path, text).unwrap();
+    let o = imps(&["check", path.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+    let line = err.trim();
+    assert_eq!(line.lines().count(), 1, "{name}: not one line: {err}");
+    assert!(
+        line.contains(needle),
+        "{name}: `{line}` does not mention `{needle}`"
+    );
+    let has_line_number = line
+        .split(':')
+        .nth(1)
+        .is_some_and(|s| s.trim().parse::<usize>().is_ok());
+    assert!(has_line_number, "{name}: no line number in `{line}`");
+}
+
+#[test]
+fn malformed_case_files_get_clear_errors() {
+    expect_error(
+        "unknown_key",
+        "dt = 0.003",
+        "dt = 0.003\nsteppes = 3",
+        "steppes",
+    );
+    expect_error("wrong_type", "dt = 0.003", "dt = \"fast\"", "dt");
+    expect_error("re_below_l", "re = 3.1", "re = 0.8", "numerics.re");
+    expect_error(
+        "negative_density",
+        "density = 1000.0",
+        "density = -1000.0",
+        "physics.density",
+    );
+    expect_error(
+        "empty_region",
+        "regions = [{ type = \"half_space\", point = [0.0, 0.0], normal = [0.0, -1.0] }]",
+        "regions = []",
+        "fluid.regions",
+    );
+    expect_error(
+        "region_outside_wall",
+        "regions = [{ type = \"half_space\", point = [0.0, 0.0], normal = [0.0, -1.0] }]",
+        "regions = [{ type = \"circle\", center = [1.0, 1.0], radius = 0.1 }]",
+        "fluid.regions",
+    );
+    expect_error(
+        "bad_expression",
+        "f = \"radius^2 - x^2 - y^2\"",
+        "f = \"radius^2 - x^2 -* y^2\"",
+        "wall.shape",
+    );
+    expect_error(
+        "unknown_parameter",
+        "f = \"radius^2 - x^2 - y^2\"",
+        "f = \"radus^2 - x^2 - y^2\"",
+        "radus",
+    );
+    expect_error(
+        "bad_model",
+        "model = \"corrected\"",
+        "model = \"curved\"",
+        "curved",
+    );
+}
+
+#[test]
+fn bad_command_line_values_are_rejected() {
+    let o = imps(&["run", "cases/hydrostatic_circle_tight.toml", "--steps", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = imps(&[
+        "run",
+        "cases/hydrostatic_circle_tight.toml",
+        "--set",
+        "wall.model=sideways",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("sideways"));
+    let o = imps(&["run", "cases/no_such_case.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+}

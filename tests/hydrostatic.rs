@@ -1,0 +1,89 @@
+//! The paper's hydrostatic test (Kanetsuki & Nakata, Sec. 4) and its tight variant, with
+//! both wall models: stability over the full 5000 steps, and the near-wall pressure against
+//! `rho g (y_s - y)` (time-averaged over the last 100 steps) on particles within `re` of
+//! the wall and deeper than `re`. Run in release mode (`cargo test --release`).
+
+use imps::analysis::{hydrostatic_report, HydrostaticReport};
+use imps::run::{run_dim, RunOptions};
+use imps::scene::Scene;
+use std::path::Path;
+
+struct Outcome {
+    report: HydrostaticReport,
+    escaped: usize,
+    non_finite: usize,
+    median_speed: f64,
+}
+
+fn run(case: &str, model: &str) -> Outcome {
+    let scene = Scene::load(
+        Path::new(case),
+        &[("wall.model".to_string(), model.to_string())],
+    )
+    .expect("case file loads");
+    let opts = RunOptions {
+        average_last: 100,
+        ..RunOptions::default()
+    };
+    let res = run_dim::<2>(&scene, &opts).expect("run completes");
+    let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
+    eprintln!(
+        "{case} {model}: near-wall RMS {:.2}% avg / {:.2}% inst of rho g H, bias {:.2}%, close {}/{}, median speed {:.4} m/s, C {:.3}",
+        100.0 * report.rms_averaged,
+        100.0 * report.rms_instantaneous,
+        100.0 * report.bias_averaged,
+        report.close_count,
+        report.near_wall,
+        res.summary.median_speed,
+        report.correction_mean
+    );
+    Outcome {
+        report,
+        escaped: res.summary.escaped,
+        non_finite: res.summary.non_finite,
+        median_speed: res.summary.median_speed,
+    }
+}
+
+fn check_case(case: &str) {
+    let flat = run(case, "flat");
+    let corrected = run(case, "corrected");
+    for (name, o) in [("flat", &flat), ("corrected", &corrected)] {
+        assert_eq!(o.escaped, 0, "{case} {name}: particles left the wall");
+        assert_eq!(o.non_finite, 0, "{case} {name}: non-finite fields");
+        assert!(
+            o.median_speed < 0.02,
+            "{case} {name}: not at rest, median speed {}",
+            o.median_speed
+        );
+        assert!(
+            o.report.near_wall > 50,
+            "{case} {name}: too few near-wall particles"
+        );
+        // The near-wall pressure follows the analytic line.
+        assert!(
+            o.report.rms_averaged < 0.03,
+            "{case} {name}: near-wall RMS error {:.2}% of rho g H",
+            100.0 * o.report.rms_averaged
+        );
+        // No clustering: near-wall particles keep their spacing.
+        assert!(
+            o.report.close_fraction < 0.05,
+            "{case} {name}: {} of {} near-wall particles have a neighbour closer than 0.8 l",
+            o.report.close_count,
+            o.report.near_wall
+        );
+    }
+    // The corrected wall density sees the curved wall: C > 1 inside the circle.
+    assert!(corrected.report.correction_mean > 1.0);
+}
+
+#[test]
+fn paper_case_both_models_follow_the_analytic_line() {
+    check_case("cases/hydrostatic_circle.toml");
+}
+
+#[test]
+fn tight_case_both_models_follow_the_analytic_line() {
+    check_case("cases/hydrostatic_circle_tight.toml");
+}
