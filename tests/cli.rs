@@ -123,9 +123,9 @@ fn expect_error(name: &str, from: &str, to: &str, needle: &str) {
         "{name}: `{line}` does not mention `{needle}`"
     );
     let has_line_number = line
-        .split(':')
-        .nth(1)
-        .is_some_and(|s| s.trim().parse::<usize>().is_ok());
+        .split_once(".toml:")
+        .and_then(|(_, rest)| rest.split(':').next())
+        .is_some_and(|n| n.parse::<usize>().is_ok());
     assert!(has_line_number, "{name}: no line number in `{line}`");
 }
 
@@ -133,12 +133,12 @@ fn expect_error(name: &str, from: &str, to: &str, needle: &str) {
 fn malformed_case_files_get_clear_errors() {
     expect_error(
         "unknown_key",
-        "dt = 0.003",
-        "dt = 0.003\nsteppes = 3",
+        "\ndt = 0.003\n",
+        "\ndt = 0.003\nsteppes = 3\n",
         "steppes",
     );
-    expect_error("wrong_type", "dt = 0.003", "dt = \"fast\"", "dt");
-    expect_error("re_below_l", "re = 3.1", "re = 0.8", "numerics.re");
+    expect_error("wrong_type", "\ndt = 0.003\n", "\ndt = \"fast\"\n", "dt");
+    expect_error("re_below_l", "\nre = 3.1\n", "\nre = 0.8\n", "numerics.re");
     expect_error(
         "negative_density",
         "density = 1000.0",

@@ -67,8 +67,13 @@ impl Scene {
         let text = doc.to_string();
         let case: CaseFile = toml::from_str(&text).map_err(|e| {
             let line = e.span().map(|s| line_of(&text, s.start));
-            let msg = e.message().to_string();
-            SceneError::new(origin, line, None, msg)
+            // Name the key written on that line when the message does not.
+            let key = line
+                .and_then(|l| text.lines().nth(l - 1))
+                .and_then(|t| t.split_once('='))
+                .map(|(k, _)| k.trim().trim_start_matches('[').to_string())
+                .filter(|k| !k.is_empty() && !e.message().contains(k.as_str()));
+            SceneError::new(origin, line, key.as_deref(), e.message())
         })?;
         let name = case
             .name
