@@ -87,3 +87,47 @@ fn paper_case_both_models_follow_the_analytic_line() {
 fn tight_case_both_models_follow_the_analytic_line() {
     check_case("cases/hydrostatic_circle_tight.toml");
 }
+
+/// The 3D counterpart, sized for the test suite (1000 of the case's steps): both models
+/// stay stable; the flat model's near-wall pressure follows `rho g (z_s - z)`. The corrected
+/// model does not yet on this sphere (r = 10 l): its figures are printed, not asserted, and
+/// the shortfall is reported on the issue.
+#[test]
+fn sphere_case_is_stable_and_the_flat_model_hydrostatic() {
+    for model in ["flat", "corrected"] {
+        let scene = Scene::load(
+            Path::new("cases/hydrostatic_sphere.toml"),
+            &[("wall.model".to_string(), model.to_string())],
+        )
+        .expect("case loads");
+        let opts = RunOptions {
+            steps: Some(1000),
+            average_last: 100,
+            ..RunOptions::default()
+        };
+        let res = run_dim::<3>(&scene, &opts).expect("run completes");
+        let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
+        eprintln!(
+            "sphere {model}: near-wall RMS {:.2}% avg / {:.2}% inst, bias {:.2}%, close {}/{}, median speed {:.4} m/s, C {:.3}",
+            100.0 * report.rms_averaged,
+            100.0 * report.rms_instantaneous,
+            100.0 * report.bias_averaged,
+            report.close_count,
+            report.near_wall,
+            res.summary.median_speed,
+            report.correction_mean
+        );
+        assert_eq!(res.summary.escaped, 0, "{model}: particles left the wall");
+        assert_eq!(res.summary.non_finite, 0, "{model}: non-finite fields");
+        assert!(report.near_wall > 100);
+        if model == "flat" {
+            assert!(
+                report.rms_averaged < 0.05,
+                "3D flat near-wall RMS {}",
+                report.rms_averaged
+            );
+        } else {
+            assert!(report.correction_mean > 1.0, "C inside the sphere");
+        }
+    }
+}
