@@ -20,7 +20,7 @@
 //!   divided by `B(d) = Zbar_flat(d) / Wbar(d)` measured with the same arrangement behind a
 //!   flat wall. A flat wall then gets `C = 1` whatever the arrangement.
 
-use super::flat_wall::FlatWallTable;
+use super::flat_wall::{FlatWallTable, FlatWallValues};
 use crate::geometry::{Aabb, ImplicitField, Vector};
 use crate::kernel::weight;
 use crate::neighbors::PointGrid;
@@ -39,7 +39,9 @@ pub struct CorrectionGrid<const D: usize> {
     origin: Vector<D>,
     h: f64,
     dims: [usize; D],
-    values: Vec<f64>,
+    /// Per node: the ratios of the dummy sums to the flat table's, for the density
+    /// (`C_m`) and each moment (see `flat_wall`).
+    values: Vec<FlatWallValues>,
 }
 
 impl<const D: usize> CorrectionGrid<D> {
@@ -71,7 +73,7 @@ impl<const D: usize> CorrectionGrid<D> {
         }
         let total: usize = dims.iter().product();
         let grid = PointGrid::new(dummies, re);
-        let values: Vec<f64> = (0..total)
+        let values: Vec<FlatWallValues> = (0..total)
             .into_par_iter()
             .map(|idx| {
                 let mut rest = idx;
@@ -83,20 +85,20 @@ impl<const D: usize> CorrectionGrid<D> {
                 let f = wall.value(&x);
                 let (d, n) = distance(&x);
                 if !d.is_finite() || n.norm_squared() == 0.0 {
-                    return 1.0;
+                    return FlatWallValues::ones();
                 }
                 // Signed distance: negative behind the wall.
                 let s = if f > 0.0 { d } else { -d };
                 if s >= re + 2.0 * h {
-                    return 1.0;
+                    return FlatWallValues::ones();
                 }
                 let dc = s.clamp(band.d_lo, band.d_hi);
                 let xp = x + n * (dc - s);
-                let w = table.mean_density(dc) * calibration.eval(dc);
-                if w > 0.0 {
-                    lateral_mean_z(&grid, &distance, &xp, &n, width, l, re) / w
+                let flat = table.mean_values(dc).times(&calibration.eval(dc));
+                if flat.density > 0.0 {
+                    lateral_mean_sums(&grid, &distance, &xp, &n, width, l, re).ratio(&flat)
                 } else {
-                    1.0
+                    FlatWallValues::ones()
                 }
             })
             .collect();
@@ -120,6 +122,12 @@ impl<const D: usize> CorrectionGrid<D> {
     /// `C_i` at `x` by bi/trilinear interpolation (clamped to the grid).
     #[inline]
     pub fn eval(&self, x: &Vector<D>) -> f64 {
+        self.eval_all(x).density
+    }
+
+    /// All correction ratios at `x` (density `C_i` and the moments).
+    #[inline]
+    pub fn eval_all(&self, x: &Vector<D>) -> FlatWallValues {
         let mut base = [0usize; D];
         let mut t = [0.0f64; D];
         for c in 0..D {
@@ -128,7 +136,7 @@ impl<const D: usize> CorrectionGrid<D> {
             base[c] = k;
             t[c] = s - k as f64;
         }
-        let mut acc = 0.0;
+        let mut acc = FlatWallValues::default();
         for corner in 0..(1usize << D) {
             let mut wgt = 1.0;
             let mut id = 0;
@@ -138,7 +146,14 @@ impl<const D: usize> CorrectionGrid<D> {
                 id = id * self.dims[c] + k;
                 wgt *= if bit == 1 { t[c] } else { 1.0 - t[c] };
             }
-            acc += wgt * self.values[id];
+            let v = self.values[id].scaled(wgt);
+            acc = FlatWallValues {
+                density: acc.density + v.density,
+                first_moment: acc.first_moment + v.first_moment,
+                gradient: acc.gradient + v.gradient,
+                t_nn: acc.t_nn + v.t_nn,
+                t_tt: acc.t_tt + v.t_tt,
+            };
         }
         acc
     }
@@ -152,22 +167,37 @@ impl<const D: usize> CorrectionGrid<D> {
                 x[c] += (rest % self.dims[c]) as f64 * self.h;
                 rest /= self.dims[c];
             }
-            (x, self.values[idx])
+            (x, self.values[idx].density)
         })
     }
 }
 
-/// `Z` at `x` from the dummies in `grid`.
-fn z_at<const D: usize>(grid: &PointGrid<D>, x: &Vector<D>, re: f64) -> f64 {
-    let mut z = 0.0;
-    grid.for_each_within(x, re, |b| z += weight((b - x).norm(), re));
-    z
+/// The dummy sums at `x` in the frame of the wall normal `n`: `Z = sum w` and the moments
+/// `sum (e.n) w`, `sum (e.n) w/r^2`, `sum (e.n)^2 w/r^2` and the mean tangential
+/// `sum (e.t)^2 w/r^2`, with `e = x_b - x`.
+fn dummy_sums<const D: usize>(grid: &PointGrid<D>, x: &Vector<D>, n: &Vector<D>, re: f64) -> FlatWallValues {
+    let mut s = FlatWallValues::default();
+    grid.for_each_within(x, re, |b| {
+        let e = b - x;
+        let r2 = e.norm_squared();
+        if r2 == 0.0 {
+            return;
+        }
+        let w = weight(r2.sqrt(), re);
+        let en = e.dot(n);
+        s.density += w;
+        s.first_moment += en * w;
+        s.gradient += en * w / r2;
+        s.t_nn += en * en * w / r2;
+        s.t_tt += (r2 - en * en) / (D - 1) as f64 * w / r2;
+    });
+    s
 }
 
-/// `Zbar`: `Z` averaged over points within `+-width/2` of `x` along the wall's tangent
+/// `Zbar` and its moments: the dummy sums averaged over points within `+-width/2` of `x` along the wall's tangent
 /// plane (normal `n`), 4 points per `l` and axis. Over a stretch of half-width `a` the
 /// wall's curvature changes the distance by about `a^2 / (2 R)`, small for `R >> a`.
-pub fn lateral_mean_z<const D: usize, G>(
+pub fn lateral_mean_sums<const D: usize, G>(
     grid: &PointGrid<D>,
     distance: &G,
     x: &Vector<D>,
@@ -175,7 +205,7 @@ pub fn lateral_mean_z<const D: usize, G>(
     width: f64,
     l: f64,
     re: f64,
-) -> f64
+) -> FlatWallValues
 where
     G: Fn(&Vector<D>) -> (f64, Vector<D>),
 {
@@ -183,7 +213,7 @@ where
     let tangents = tangent_basis(n);
     let per_axis = ((4.0 * width / l).ceil() as usize).max(1);
     let total = per_axis.pow(D as u32 - 1);
-    let mut sum = 0.0;
+    let mut sum = FlatWallValues::default();
     for idx in 0..total {
         let mut rest = idx;
         let mut p = *x;
@@ -197,9 +227,16 @@ where
         if dp.is_finite() {
             p += np * (d_target - dp);
         }
-        sum += z_at(grid, &p, re);
+        let v = dummy_sums(grid, &p, n, re);
+        sum = FlatWallValues {
+            density: sum.density + v.density,
+            first_moment: sum.first_moment + v.first_moment,
+            gradient: sum.gradient + v.gradient,
+            t_nn: sum.t_nn + v.t_nn,
+            t_tt: sum.t_tt + v.t_tt,
+        };
     }
-    sum / total as f64
+    sum.scaled(1.0 / total as f64)
 }
 
 /// Unit vectors spanning the plane normal to `n` (one in 2D, two in 3D).
@@ -246,7 +283,7 @@ impl<const D: usize> ImplicitField<D> for FlatField {
 #[derive(Clone, Debug)]
 pub struct FlatCalibration {
     d: Vec<f64>,
-    ratio: Vec<f64>,
+    ratio: Vec<FlatWallValues>,
 }
 
 impl FlatCalibration {
@@ -254,7 +291,7 @@ impl FlatCalibration {
     pub fn identity() -> Self {
         Self {
             d: vec![0.0],
-            ratio: vec![1.0],
+            ratio: vec![FlatWallValues::ones()],
         }
     }
 
@@ -291,7 +328,7 @@ impl FlatCalibration {
         let mut ratio = Vec::with_capacity(samples);
         for k in 0..samples {
             let dk = band.d_lo + (band.d_hi - band.d_lo) * k as f64 / (samples - 1) as f64;
-            let mut z = 0.0;
+            let mut z = FlatWallValues::default();
             let mut count = 0;
             for a in 0..lateral.pow(D as u32 - 1) {
                 let mut x = Vector::<D>::zeros();
@@ -301,17 +338,24 @@ impl FlatCalibration {
                     rest /= lateral;
                 }
                 x[up] = dk;
-                z += lateral_mean_z(&grid, &flat_distance, &x, &n, width, l, re);
+                let v = lateral_mean_sums(&grid, &flat_distance, &x, &n, width, l, re);
+                z = FlatWallValues {
+                    density: z.density + v.density,
+                    first_moment: z.first_moment + v.first_moment,
+                    gradient: z.gradient + v.gradient,
+                    t_nn: z.t_nn + v.t_nn,
+                    t_tt: z.t_tt + v.t_tt,
+                };
                 count += 1;
             }
             d.push(dk);
-            ratio.push(z / count as f64 / table.mean_density(dk));
+            ratio.push(z.scaled(1.0 / count as f64).ratio(&table.mean_values(dk)));
         }
         Self { d, ratio }
     }
 
-    /// `B(d)`, linear between samples, constant beyond the ends.
-    pub fn eval(&self, d: f64) -> f64 {
+    /// `B(d)` (per moment), linear between samples, constant beyond the ends.
+    pub fn eval(&self, d: f64) -> FlatWallValues {
         let n = self.d.len();
         if n == 1 || d <= self.d[0] {
             return self.ratio[0];
@@ -321,11 +365,11 @@ impl FlatCalibration {
         }
         let k = self.d.partition_point(|&x| x <= d) - 1;
         let t = (d - self.d[k]) / (self.d[k + 1] - self.d[k]);
-        self.ratio[k] * (1.0 - t) + self.ratio[k + 1] * t
+        self.ratio[k].lerp(&self.ratio[k + 1], t)
     }
 
     /// The tabulated `(d, B(d))` pairs.
     pub fn samples(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
-        self.d.iter().copied().zip(self.ratio.iter().copied())
+        self.d.iter().copied().zip(self.ratio.iter().map(|r| r.density))
     }
 }

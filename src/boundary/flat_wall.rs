@@ -35,7 +35,7 @@ pub struct FlatWallValues {
 const LATERAL_SAMPLES: usize = 8;
 
 impl FlatWallValues {
-    fn lerp(&self, o: &Self, t: f64) -> Self {
+    pub fn lerp(&self, o: &Self, t: f64) -> Self {
         let m = |a: f64, b: f64| a + (b - a) * t;
         Self {
             density: m(self.density, o.density),
@@ -43,6 +43,40 @@ impl FlatWallValues {
             gradient: m(self.gradient, o.gradient),
             t_nn: m(self.t_nn, o.t_nn),
             t_tt: m(self.t_tt, o.t_tt),
+        }
+    }
+
+    /// Component-wise product (the flat values times per-moment correction ratios).
+    pub fn times(&self, o: &Self) -> Self {
+        Self {
+            density: self.density * o.density,
+            first_moment: self.first_moment * o.first_moment,
+            gradient: self.gradient * o.gradient,
+            t_nn: self.t_nn * o.t_nn,
+            t_tt: self.t_tt * o.t_tt,
+        }
+    }
+
+    /// Component-wise ratio `self / o`, 1 where `o` is zero.
+    pub fn ratio(&self, o: &Self) -> Self {
+        let r = |a: f64, b: f64| if b != 0.0 { a / b } else { 1.0 };
+        Self {
+            density: r(self.density, o.density),
+            first_moment: r(self.first_moment, o.first_moment),
+            gradient: r(self.gradient, o.gradient),
+            t_nn: r(self.t_nn, o.t_nn),
+            t_tt: r(self.t_tt, o.t_tt),
+        }
+    }
+
+    /// All ones (no correction).
+    pub fn ones() -> Self {
+        Self {
+            density: 1.0,
+            first_moment: 1.0,
+            gradient: 1.0,
+            t_nn: 1.0,
+            t_tt: 1.0,
         }
     }
 
@@ -65,8 +99,8 @@ pub struct FlatWallTable {
     d_min: f64,
     step: f64,
     values: Vec<FlatWallValues>,
-    /// `W` averaged over lateral positions, `Wbar(d)`.
-    mean_density: Vec<f64>,
+    /// The values averaged over lateral positions (`Wbar(d)` and its moments).
+    mean: Vec<FlatWallValues>,
 }
 
 /// Number of table intervals.
@@ -81,30 +115,34 @@ impl FlatWallTable {
         let values = (0..=TABLE_INTERVALS)
             .map(|k| flat_wall_sums::<D>(l, re, d_min + step * k as f64))
             .collect();
-        let mean_density = (0..=TABLE_INTERVALS)
-            .map(|k| flat_wall_mean_density::<D>(l, re, d_min + step * k as f64))
+        let mean = (0..=TABLE_INTERVALS)
+            .map(|k| flat_wall_mean::<D>(l, re, d_min + step * k as f64))
             .collect();
         Self {
             re,
             d_min,
             step,
             values,
-            mean_density,
+            mean,
         }
     }
 
-    /// `Wbar(d)`: the flat-wall density averaged over the particle's lateral position
-    /// relative to the dummy columns (what a wall of randomly placed dummies gives on
-    /// average, and the denominator of the curved-wall correction).
+    /// `Wbar(d)` and its moments: the flat-wall sums averaged over the particle's lateral
+    /// position relative to the dummy columns (what a wall of randomly placed dummies gives
+    /// on average, and the denominator of the curved-wall correction).
     #[inline]
-    pub fn mean_density(&self, d: f64) -> f64 {
+    pub fn mean_values(&self, d: f64) -> FlatWallValues {
         if d >= self.re {
-            return 0.0;
+            return FlatWallValues::default();
         }
         let s = ((d.max(self.d_min) - self.d_min) / self.step).min(TABLE_INTERVALS as f64);
         let k = (s as usize).min(TABLE_INTERVALS - 1);
-        let t = s - k as f64;
-        self.mean_density[k] * (1.0 - t) + self.mean_density[k + 1] * t
+        self.mean[k].lerp(&self.mean[k + 1], s - k as f64)
+    }
+
+    /// `Wbar(d)` alone.
+    pub fn mean_density(&self, d: f64) -> f64 {
+        self.mean_values(d).density
     }
 
     /// Effective radius the table was built for.
@@ -135,11 +173,12 @@ impl FlatWallTable {
     }
 }
 
-/// `W(d)` averaged over `LATERAL_SAMPLES^(D-1)` lateral offsets of the particle.
-pub fn flat_wall_mean_density<const D: usize>(l: f64, re: f64, d: f64) -> f64 {
+/// The flat-wall sums averaged over `LATERAL_SAMPLES^(D-1)` lateral offsets of the
+/// particle (`T_tt` is the mean over the tangential axes).
+pub fn flat_wall_mean<const D: usize>(l: f64, re: f64, d: f64) -> FlatWallValues {
     let k = LATERAL_SAMPLES;
     let total = k.pow(D as u32 - 1);
-    let mut sum = 0.0;
+    let mut sum = FlatWallValues::default();
     for idx in 0..total {
         let mut rest = idx;
         let mut off = [0.0; 2];
@@ -147,9 +186,16 @@ pub fn flat_wall_mean_density<const D: usize>(l: f64, re: f64, d: f64) -> f64 {
             *o = ((rest % k) as f64 + 0.5) / k as f64 * l;
             rest /= k;
         }
-        sum += flat_wall_sums_at::<D>(l, re, d, off).density;
+        let v = flat_wall_sums_at::<D>(l, re, d, off);
+        sum = FlatWallValues {
+            density: sum.density + v.density,
+            first_moment: sum.first_moment + v.first_moment,
+            gradient: sum.gradient + v.gradient,
+            t_nn: sum.t_nn + v.t_nn,
+            t_tt: sum.t_tt + v.t_tt,
+        };
     }
-    sum / total as f64
+    sum.scaled(1.0 / total as f64)
 }
 
 /// Direct sums over the dummy lattice behind a flat wall for a particle at distance `d`
@@ -170,14 +216,10 @@ fn flat_wall_sums_at<const D: usize>(l: f64, re: f64, d: f64, offset: [f64; 2]) 
         for idx in 0..lateral {
             let mut rest = idx;
             let mut t2 = 0.0;
-            let mut t_first = 0.0;
             for c in 0..D - 1 {
                 let off = ((rest % side) as i64 - k_lat) as f64 * l - offset[c];
                 rest /= side;
                 t2 += off * off;
-                if c == 0 {
-                    t_first = off;
-                }
             }
             let r2 = en * en + t2;
             let r = r2.sqrt();
@@ -189,7 +231,7 @@ fn flat_wall_sums_at<const D: usize>(l: f64, re: f64, d: f64, offset: [f64; 2]) 
             out.first_moment += en * w;
             out.gradient += en * w / r2;
             out.t_nn += en * en * w / r2;
-            out.t_tt += t_first * t_first * w / r2;
+            out.t_tt += t2 / (D - 1) as f64 * w / r2;
         }
     }
     out

@@ -6,7 +6,7 @@ pub mod timers;
 pub mod wall_terms;
 
 pub use settings::{
-    DistanceEstimate, Effects, Settings, WallGradient, WallLaplacian, WallModelKind,
+    CorrectionTerms, DistanceEstimate, Effects, Settings, WallGradient, WallLaplacian, WallModelKind,
 };
 pub use simulation::{Particles, Simulation, StepError, StepStats};
 pub use timers::PhaseTimers;

@@ -58,6 +58,19 @@ pub enum WallGradient {
     Mirror,
 }
 
+/// Which wall terms the curved-wall correction reaches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CorrectionTerms {
+    /// Only the number density, `n_w = C W(d)` (the paper's method).
+    Density,
+    /// The number density and every moment of the pressure terms, all times `C`.
+    Scaled,
+    /// The number density times `C`, each moment times its own ratio measured on the
+    /// same dummies.
+    Measured,
+}
+
 /// Effects a scene can switch on; a phase that is off costs nothing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Effects {
@@ -123,9 +136,8 @@ pub struct Settings<const D: usize> {
     pub distance: DistanceEstimate,
     pub wall_laplacian: WallLaplacian,
     pub wall_gradient: WallGradient,
-    /// Apply the curved-wall correction `C_i` to every wall term (number density, PPE
-    /// wall term and pressure-gradient moments), not only to the number density.
-    pub correct_all_wall_terms: bool,
+    /// Which wall terms the curved-wall correction reaches.
+    pub correction_terms: CorrectionTerms,
     /// Smallest distance of the flat table, as a fraction of `l`.
     pub table_min_distance: f64,
     pub ppe: SolverParams,

@@ -234,7 +234,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let pos = &self.particles.position;
         let out = &mut self.wall_samples;
         out.resize(pos.len(), WallSample::far());
-        let (est, all) = (s.distance, s.correct_all_wall_terms);
+        let (est, all) = (s.distance, s.correction_terms);
         self.timers.time("wall", || {
             out.par_iter_mut().zip(pos).for_each(|(o, x)| {
                 *o = wall_terms::sample(wall, x, est, tol, table, corr, all);

@@ -2,7 +2,7 @@
 //! distance), and the wall sums of the chosen weight model (flat table, optionally times
 //! the curved-wall correction `C_i`).
 
-use super::settings::DistanceEstimate;
+use super::settings::{CorrectionTerms, DistanceEstimate};
 use crate::boundary::{CorrectionGrid, FlatWallTable, FlatWallValues};
 use crate::geometry::{ImplicitField, Vector};
 
@@ -62,17 +62,23 @@ pub fn wall_distance<const D: usize, F: ImplicitField<D>>(
     }
 }
 
-/// Wall sums for a particle at signed distance `s` with correction `c`.
+/// Wall sums for a particle at signed distance `s` with the correction ratios of the
+/// curved wall: `n_w = C W(d)` always; the moments of the pressure terms as `terms` says.
 #[inline]
-pub fn wall_values(table: &FlatWallTable, s: f64, c: f64, correct_all: bool) -> FlatWallValues {
+pub fn wall_values(
+    table: &FlatWallTable,
+    s: f64,
+    ratios: &FlatWallValues,
+    terms: CorrectionTerms,
+) -> FlatWallValues {
     let flat = table.eval(s.max(0.0));
-    if correct_all {
-        flat.scaled(c)
-    } else {
-        FlatWallValues {
-            density: flat.density * c,
+    match terms {
+        CorrectionTerms::Density => FlatWallValues {
+            density: flat.density * ratios.density,
             ..flat
-        }
+        },
+        CorrectionTerms::Scaled => flat.scaled(ratios.density),
+        CorrectionTerms::Measured => flat.times(ratios),
     }
 }
 
@@ -86,17 +92,17 @@ pub fn sample<const D: usize, F: ImplicitField<D>>(
     tol: f64,
     table: &FlatWallTable,
     correction: Option<&CorrectionGrid<D>>,
-    correct_all: bool,
+    terms: CorrectionTerms,
 ) -> WallSample<D> {
     let (s, normal) = wall_distance(wall, x, estimate, tol);
     if s >= table.re() {
         return WallSample::far();
     }
-    let c = correction.map_or(1.0, |g| g.eval(x));
+    let ratios = correction.map_or(FlatWallValues::ones(), |g| g.eval_all(x));
     WallSample {
         distance: s,
         normal,
-        correction: c,
-        values: wall_values(table, s, c, correct_all),
+        correction: ratios.density,
+        values: wall_values(table, s, &ratios, terms),
     }
 }

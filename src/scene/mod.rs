@@ -281,7 +281,7 @@ impl Scene {
             distance: c.wall.distance,
             wall_laplacian: c.wall.laplacian,
             wall_gradient: c.wall.gradient,
-            correct_all_wall_terms: c.wall.correct_all_terms,
+            correction_terms: c.wall.correction_terms,
             table_min_distance: c.wall.table_min_distance,
             ppe,
         };

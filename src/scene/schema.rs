@@ -1,7 +1,7 @@
 //! The case-file schema (TOML). Every table rejects unknown keys; see `docs/case-files.md`.
 
 use crate::geometry::{Params, ShapeSpec};
-use crate::mps::{DistanceEstimate, WallGradient, WallLaplacian, WallModelKind};
+use crate::mps::{CorrectionTerms, DistanceEstimate, WallGradient, WallLaplacian, WallModelKind};
 use serde::{Deserialize, Serialize};
 
 /// A case file.
@@ -207,9 +207,10 @@ pub struct WallSection {
     /// Pressure-gradient wall term: `push` (paper) or `mirror`.
     #[serde(default = "default_gradient")]
     pub gradient: WallGradient,
-    /// Apply `C_i` to every wall term, not only the number density.
-    #[serde(default = "default_true")]
-    pub correct_all_terms: bool,
+    /// Which wall terms the curved-wall correction reaches: `density` (the paper's),
+    /// `scaled` (every moment times `C`) or `measured` (each moment by its own ratio).
+    #[serde(default = "default_correction_terms")]
+    pub correction_terms: CorrectionTerms,
     /// Smallest distance resolved by the flat table, in `l`.
     #[serde(default = "default_table_min")]
     pub table_min_distance: f64,
@@ -224,6 +225,9 @@ pub struct WallSection {
     pub correction: CorrectionSection,
 }
 
+fn default_correction_terms() -> CorrectionTerms {
+    CorrectionTerms::Scaled
+}
 fn default_distance() -> DistanceEstimate {
     DistanceEstimate::FirstOrder
 }
