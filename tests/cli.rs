@@ -192,3 +192,49 @@ fn bad_command_line_values_are_rejected() {
     let o = imps(&["run", "cases/no_such_case.toml"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// The same scene with and without viscosity: the viscosity phase costs time in one and is
+/// absent from the other (a disabled effect's code does not run).
+#[test]
+fn viscosity_phase_runs_only_when_asked_for() {
+    let with = tmp("visc_on");
+    let o = imps(&[
+        "run",
+        "cases/hydrostatic_circle_tight.toml",
+        "--steps",
+        "20",
+        "-q",
+        "--out",
+        with.to_str().unwrap(),
+        "--set",
+        "effects=[\"gravity\", \"viscosity\", \"collision\", \"compressibility\"]",
+        "--set",
+        "physics.viscosity=1e-6",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = read_json(&with.join("summary.json"));
+    assert!(s["seconds_per_phase"]["viscosity"].as_f64().unwrap() > 0.0);
+    assert!(s["effects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|e| e == "viscosity"));
+    let without = tmp("visc_off");
+    let o = imps(&[
+        "run",
+        "cases/hydrostatic_circle_tight.toml",
+        "--steps",
+        "20",
+        "-q",
+        "--out",
+        without.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let s = read_json(&without.join("summary.json"));
+    assert!(s["seconds_per_phase"].get("viscosity").is_none());
+    assert!(!s["effects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|e| e == "viscosity"));
+}

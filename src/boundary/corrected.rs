@@ -175,7 +175,12 @@ impl<const D: usize> CorrectionGrid<D> {
 /// The dummy sums at `x` in the frame of the wall normal `n`: `Z = sum w` and the moments
 /// `sum (e.n) w`, `sum (e.n) w/r^2`, `sum (e.n)^2 w/r^2` and the mean tangential
 /// `sum (e.t)^2 w/r^2`, with `e = x_b - x`.
-fn dummy_sums<const D: usize>(grid: &PointGrid<D>, x: &Vector<D>, n: &Vector<D>, re: f64) -> FlatWallValues {
+fn dummy_sums<const D: usize>(
+    grid: &PointGrid<D>,
+    x: &Vector<D>,
+    n: &Vector<D>,
+    re: f64,
+) -> FlatWallValues {
     let mut s = FlatWallValues::default();
     grid.for_each_within(x, re, |b| {
         let e = b - x;
@@ -370,6 +375,9 @@ impl FlatCalibration {
 
     /// The tabulated `(d, B(d))` pairs.
     pub fn samples(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
-        self.d.iter().copied().zip(self.ratio.iter().map(|r| r.density))
+        self.d
+            .iter()
+            .copied()
+            .zip(self.ratio.iter().map(|r| r.density))
     }
 }

@@ -6,7 +6,8 @@ pub mod timers;
 pub mod wall_terms;
 
 pub use settings::{
-    CorrectionTerms, DistanceEstimate, Effects, Settings, WallGradient, WallLaplacian, WallModelKind,
+    CorrectionTerms, DistanceEstimate, Effects, Settings, WallGradient, WallLaplacian,
+    WallModelKind,
 };
 pub use simulation::{Particles, Simulation, StepError, StepStats};
 pub use timers::PhaseTimers;
