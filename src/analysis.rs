@@ -135,3 +135,22 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
     };
     (report, near)
 }
+
+/// Run a scene and report its hydrostatic figures together with the run summary.
+pub fn run_hydrostatic(
+    scene: &crate::scene::Scene,
+    opts: &crate::run::RunOptions,
+) -> Result<serde_json::Value, crate::run::RunError> {
+    fn one<const D: usize>(
+        scene: &crate::scene::Scene,
+        opts: &crate::run::RunOptions,
+    ) -> Result<serde_json::Value, crate::run::RunError> {
+        let res = crate::run::run_dim::<D>(scene, opts)?;
+        let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
+        Ok(serde_json::json!({ "hydrostatic": report, "summary": res.summary }))
+    }
+    match scene.case.dimension {
+        2 => one::<2>(scene, opts),
+        _ => one::<3>(scene, opts),
+    }
+}

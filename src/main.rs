@@ -62,6 +62,18 @@ enum Command {
         #[arg(long, value_name = "K", default_value_t = 100)]
         average_last: usize,
     },
+    /// Run a hydrostatic case and print its near-wall pressure figures (JSON): pressure
+    /// against `rho g (y_s - y)` within `re` of the wall, and the nearest-neighbour spacing.
+    Hydrostatic {
+        case: PathBuf,
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
+        set: Vec<(String, String)>,
+        /// Steps over which pressure is time-averaged.
+        #[arg(long, value_name = "K", default_value_t = 100)]
+        average_last: usize,
+    },
     /// Validate a case file without running it.
     Check {
         case: PathBuf,
@@ -156,6 +168,36 @@ fn main() -> ExitCode {
                         "{}",
                         serde_json::to_string_pretty(&report).unwrap_or_default()
                     );
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Hydrostatic {
+            case,
+            steps,
+            set,
+            average_last,
+        } => {
+            let scene = match Scene::load(&case, &set) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let opts = RunOptions {
+                steps: steps.map(|s| s as usize),
+                average_last,
+                out: None,
+                progress: true,
+            };
+            match imps::analysis::run_hydrostatic(&scene, &opts) {
+                Ok(v) => {
+                    println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
                     ExitCode::SUCCESS
                 }
                 Err(e) => {

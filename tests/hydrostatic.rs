@@ -16,11 +16,13 @@ struct Outcome {
 }
 
 fn run(case: &str, model: &str) -> Outcome {
-    let scene = Scene::load(
-        Path::new(case),
-        &[("wall.model".to_string(), model.to_string())],
-    )
-    .expect("case file loads");
+    run_with(case, model, &[])
+}
+
+fn run_with(case: &str, model: &str, extra: &[(&str, &str)]) -> Outcome {
+    let mut sets = vec![("wall.model".to_string(), model.to_string())];
+    sets.extend(extra.iter().map(|(k, v)| (k.to_string(), v.to_string())));
+    let scene = Scene::load(Path::new(case), &sets).expect("case file loads");
     let opts = RunOptions {
         average_last: 100,
         ..RunOptions::default()
@@ -28,7 +30,7 @@ fn run(case: &str, model: &str) -> Outcome {
     let res = run_dim::<2>(&scene, &opts).expect("run completes");
     let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
     eprintln!(
-        "{case} {model}: near-wall RMS {:.2}% avg / {:.2}% inst of rho g H, bias {:.2}%, close {}/{}, median speed {:.4} m/s, C {:.3}",
+        "{case} {model} {extra:?}: near-wall RMS {:.2}% avg / {:.2}% inst of rho g H, bias {:.2}%, close {}/{}, median speed {:.4} m/s, C {:.3}",
         100.0 * report.rms_averaged,
         100.0 * report.rms_instantaneous,
         100.0 * report.bias_averaged,
@@ -45,7 +47,7 @@ fn run(case: &str, model: &str) -> Outcome {
     }
 }
 
-fn check_case(case: &str) {
+fn check_case(case: &str) -> (Outcome, Outcome) {
     let flat = run(case, "flat");
     let corrected = run(case, "corrected");
     for (name, o) in [("flat", &flat), ("corrected", &corrected)] {
@@ -79,16 +81,45 @@ fn check_case(case: &str) {
     }
     // The corrected wall density sees the curved wall: C > 1 inside the circle.
     assert!(corrected.report.correction_mean > 1.0);
+    (flat, corrected)
 }
 
+/// On the paper's circle (r = 40 l) both models sit at the bulk's noise floor: the
+/// corrected one must be as good as the flat one within that noise (one run's RMS moves by
+/// about 0.3 points of a percent under small perturbations of the start).
 #[test]
 fn paper_case_both_models_follow_the_analytic_line() {
-    check_case("cases/hydrostatic_circle.toml");
+    let (flat, corrected) = check_case("cases/hydrostatic_circle.toml");
+    assert!(
+        corrected.report.rms_averaged < flat.report.rms_averaged + 0.003,
+        "corrected {:.2}% vs flat {:.2}%",
+        100.0 * corrected.report.rms_averaged,
+        100.0 * flat.report.rms_averaged
+    );
 }
 
+/// On the tight circle (r = 15 l) the curvature matters: the corrected model's near-wall
+/// error is below the flat model's, on two different initial lattices (the paper's claim,
+/// Figures 2 and 3).
 #[test]
-fn tight_case_both_models_follow_the_analytic_line() {
-    check_case("cases/hydrostatic_circle_tight.toml");
+fn tight_case_corrected_model_beats_flat() {
+    let case = "cases/hydrostatic_circle_tight.toml";
+    let (flat, corrected) = check_case(case);
+    let offset = [("fluid.lattice_offset", "[0.7, 0.5]")];
+    let flat2 = run_with(case, "flat", &offset);
+    let corrected2 = run_with(case, "corrected", &offset);
+    let f = 0.5 * (flat.report.rms_averaged + flat2.report.rms_averaged);
+    let c = 0.5 * (corrected.report.rms_averaged + corrected2.report.rms_averaged);
+    assert!(
+        c < f,
+        "corrected {:.2}% vs flat {:.2}% (mean of two lattices)",
+        100.0 * c,
+        100.0 * f
+    );
+    assert!(corrected2.report.rms_averaged < 0.03 && flat2.report.rms_averaged < 0.03);
+    // Near-wall spacing: no clustering in either model (nearest neighbour below 0.8 l),
+    // and the corrected model's mean nearest-neighbour spacing is no tighter.
+    assert!(corrected.report.close_count <= flat.report.close_count);
 }
 
 /// The 3D counterpart, sized for the test suite (1000 of the case's steps): both models
