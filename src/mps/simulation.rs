@@ -7,6 +7,7 @@
 //! 5. pressure gradient with the minimum pressure `phat_i` plus the wall part;
 //! 6. correction `v += dt a`, `x += dt^2 a`.
 
+use super::pairs::{split_rows, NearPairs};
 use super::settings::{Settings, WallGradient, WallLaplacian, WallModelKind};
 use super::timers::PhaseTimers;
 use super::wall_terms::{self, WallSample};
@@ -84,11 +85,15 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     wall_samples: Vec<WallSample<D>>,
     neighbors: NeighborList,
     neighbor_reference: Vec<Vector<D>>,
+    /// Pairs within `re` at `x*` with their weights (density, PPE, gradient).
+    pairs: NearPairs,
     skin: f64,
     matrix: CsrMatrix,
     rhs: Vec<f64>,
     unknowns: Vec<f64>,
     row_of: Vec<usize>,
+    /// Particle of each PPE row.
+    particle_of_row: Vec<u32>,
     solver: PpeSolver,
     scratch: Vec<Vector<D>>,
     min_pressure: Vec<f64>,
@@ -128,10 +133,12 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             wall_samples: vec![WallSample::far(); n],
             neighbors: NeighborList::new(),
             neighbor_reference: Vec::new(),
+            pairs: NearPairs::default(),
             matrix: CsrMatrix::new(0),
             rhs: Vec::new(),
             unknowns: Vec::new(),
             row_of: vec![NO_ROW; n],
+            particle_of_row: Vec::new(),
             solver: PpeSolver::new(),
             scratch: vec![Vector::<D>::zeros(); n],
             min_pressure: vec![0.0; n],
@@ -249,19 +256,20 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let beta_n0 = self.settings.surface_threshold * self.constants.n0;
         let p = &mut self.particles;
         let pos = &p.position;
-        let has_list = nl.start.len() == pos.len() + 1;
+        let pairs = &mut self.pairs;
         let (nd, surf) = (&mut p.number_density, &mut p.surface);
         self.timers.time("density", || {
+            pairs.update(nl, pos, re);
+            let pairs = &*pairs;
             nd.par_iter_mut()
                 .zip(surf.par_iter_mut())
                 .enumerate()
                 .for_each(|(i, (n, s))| {
-                    let xi = pos[i];
                     let mut sum = ws[i].values.density;
-                    if has_list {
-                        for &j in nl.of(i) {
-                            sum += weight((pos[j as usize] - xi).norm(), re);
-                        }
+                    // Terms beyond `re` are +0 and the order is the candidates' order, so
+                    // this is the sum over all candidates.
+                    for &w in pairs.of(i).1 {
+                        sum += w;
                     }
                     *n = sum;
                     *s = sum < beta_n0;
@@ -417,7 +425,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// converged).
     fn solve_pressure(&mut self, g: Vector<D>) -> Result<(usize, f64, bool), StepError> {
         let s = &self.settings;
-        let (rho, dt, l, re) = (s.density, s.dt, s.spacing, s.re);
+        let (rho, dt, l) = (s.density, s.dt, s.spacing);
         let LatticeConstants { n0, lambda } = self.constants;
         let a = 2.0 * D as f64 / (lambda * n0);
         let comp = if s.effects.compressibility {
@@ -428,47 +436,31 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let n = self.particles.len();
         // Row numbering of the unknowns (particles that are not free surface).
         let mut rows = 0;
+        self.particle_of_row.clear();
         for i in 0..n {
             if self.particles.surface[i] {
                 self.row_of[i] = NO_ROW;
             } else {
                 self.row_of[i] = rows;
+                self.particle_of_row.push(i as u32);
                 rows += 1;
             }
         }
-        let (pos, nd) = (&self.particles.position, &self.particles.number_density);
-        let (nl, ws, row_of) = (&self.neighbors, &self.wall_samples, &self.row_of);
+        let nd = &self.particles.number_density;
+        let (pairs, ws, row_of) = (&self.pairs, &self.wall_samples, &self.row_of);
+        let particle_of_row = &self.particle_of_row;
         let wall_lap = s.wall_laplacian;
         let (matrix, rhs, unknowns) = (&mut self.matrix, &mut self.rhs, &mut self.unknowns);
         let pressure = &self.particles.pressure;
         self.timers.time("ppe_assemble", || {
-            matrix.clear();
-            matrix.n = rows;
+            assemble_matrix(matrix, pairs, row_of, particle_of_row, a, comp);
             rhs.clear();
             unknowns.clear();
-            let mut entries: Vec<(usize, f64)> = Vec::with_capacity(64);
             for i in 0..n {
                 let ri = row_of[i];
                 if ri == NO_ROW {
                     continue;
                 }
-                let xi = pos[i];
-                entries.clear();
-                let mut diag = comp;
-                for &j in nl.of(i) {
-                    let j = j as usize;
-                    let w = weight((pos[j] - xi).norm(), re);
-                    if w > 0.0 {
-                        diag += a * w;
-                        let rj = row_of[j];
-                        if rj != NO_ROW {
-                            entries.push((rj, -a * w));
-                        }
-                    }
-                }
-                entries.push((ri, diag));
-                entries.sort_unstable_by_key(|e| e.0);
-                matrix.push_row(entries.iter().copied());
                 let wsi = &ws[i];
                 let lap_w = match wall_lap {
                     WallLaplacian::None => 0.0,
@@ -543,14 +535,14 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let coef = D as f64 / (rho * n0);
         let mirror = s.wall_gradient == WallGradient::Mirror;
         let (pos, pres) = (&self.particles.position, &self.particles.pressure);
-        let (nl, ws) = (&self.neighbors, &self.wall_samples);
+        let (pairs, ws) = (&self.pairs, &self.wall_samples);
         let phat = &mut self.min_pressure;
         let acc = &mut self.scratch;
         self.timers.time("gradient", || {
             phat.par_iter_mut().enumerate().for_each(|(i, m)| {
                 let xi = pos[i];
                 let mut lo = pres[i];
-                for &j in nl.of(i) {
+                for &j in pairs.of(i).0 {
                     let j = j as usize;
                     if (pos[j] - xi).norm_squared() < re * re {
                         lo = lo.min(pres[j]);
@@ -563,12 +555,12 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                 let xi = pos[i];
                 let ph = phat[i];
                 let mut sum = Vector::<D>::zeros();
-                for &j in nl.of(i) {
+                let (near, weights) = pairs.of(i);
+                for (&j, &w) in near.iter().zip(weights) {
                     let j = j as usize;
                     let e = pos[j] - xi;
                     let r2 = e.norm_squared();
                     if r2 < re * re {
-                        let w = weight(r2.sqrt(), re);
                         sum += e * ((pres[j] - ph) * w / r2);
                     }
                 }
@@ -632,4 +624,75 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             })
             .count()
     }
+}
+
+/// The PPE matrix rows in parallel: row `r` (particle `i`) holds `-a w_ij` for the
+/// neighbours `j` within `re` that are unknowns and the diagonal `comp + sum_j a w_ij` over
+/// all neighbours within `re`, in ascending column order (the neighbour rows are sorted and
+/// the row numbering is monotone, so the diagonal is inserted in place without a sort).
+fn assemble_matrix(
+    matrix: &mut CsrMatrix,
+    pairs: &NearPairs,
+    row_of: &[usize],
+    particle_of_row: &[u32],
+    a: f64,
+    comp: f64,
+) {
+    let rows = particle_of_row.len();
+    matrix.n = rows;
+    matrix.row_ptr.clear();
+    matrix.row_ptr.resize(rows + 1, 0);
+    matrix.row_ptr[1..]
+        .par_iter_mut()
+        .zip(particle_of_row)
+        .for_each(|(c, &i)| {
+            let (near, weights) = pairs.of(i as usize);
+            let mut k = 1;
+            for (&j, &w) in near.iter().zip(weights) {
+                if w > 0.0 && row_of[j as usize] != NO_ROW {
+                    k += 1;
+                }
+            }
+            *c = k;
+        });
+    for r in 0..rows {
+        matrix.row_ptr[r + 1] += matrix.row_ptr[r];
+    }
+    let nnz = matrix.row_ptr[rows];
+    matrix.col.resize(nnz, 0);
+    matrix.val.resize(nnz, 0.0);
+    let col_rows = split_rows(&mut matrix.col, &matrix.row_ptr);
+    let val_rows = split_rows(&mut matrix.val, &matrix.row_ptr);
+    col_rows
+        .into_par_iter()
+        .zip(val_rows)
+        .zip(particle_of_row)
+        .for_each(|((cols, vals), &i)| {
+            let i = i as usize;
+            let ri = row_of[i];
+            let (near, weights) = pairs.of(i);
+            let mut diag = comp;
+            let mut k = 0;
+            let mut dpos = usize::MAX;
+            for (&j, &w) in near.iter().zip(weights) {
+                if w > 0.0 {
+                    diag += a * w;
+                    let rj = row_of[j as usize];
+                    if rj != NO_ROW {
+                        if dpos == usize::MAX && rj > ri {
+                            dpos = k;
+                            k += 1;
+                        }
+                        cols[k] = rj;
+                        vals[k] = -a * w;
+                        k += 1;
+                    }
+                }
+            }
+            if dpos == usize::MAX {
+                dpos = k;
+            }
+            cols[dpos] = ri;
+            vals[dpos] = diag;
+        });
 }

@@ -1,0 +1,89 @@
+//! Neighbour pairs within `re` at the current positions, with their weights, computed once
+//! per step at `x*` and shared by the number density, the PPE assembly and the pressure
+//! gradient (which previously each recomputed the distances and weights of all the
+//! candidates of the neighbour list).
+//!
+//! Rows are stored in the slots of the neighbour list's CSR (row `i` starts at
+//! `start[i]` and holds `len[i] <= candidates` entries), so no prefix sum is needed and
+//! the rows are filled in parallel. Within a row the order is the candidates' order
+//! (ascending index), so every sum over a row adds the same terms in the same order as a
+//! loop over the candidates that skips the zero weights.
+
+use crate::geometry::Vector;
+use crate::kernel::weight;
+use crate::neighbors::NeighborList;
+use rayon::prelude::*;
+
+/// Pairs `(i, j)` with `|x_j - x_i|^2 < re^2` (up to a few ulps more) and
+/// `w(|x_j - x_i|)`.
+#[derive(Clone, Debug, Default)]
+pub struct NearPairs {
+    start: Vec<usize>,
+    len: Vec<u32>,
+    index: Vec<u32>,
+    weight: Vec<f64>,
+}
+
+/// Split `data` into the consecutive rows `start[i]..start[i + 1]`.
+pub(crate) fn split_rows<'a, T>(mut data: &'a mut [T], start: &[usize]) -> Vec<&'a mut [T]> {
+    let mut rows = Vec::with_capacity(start.len().saturating_sub(1));
+    for w in start.windows(2) {
+        let (head, tail) = data.split_at_mut(w[1] - w[0]);
+        rows.push(head);
+        data = tail;
+    }
+    rows
+}
+
+impl NearPairs {
+    /// Recompute from the candidates of `nl` at positions `pos`.
+    pub fn update<const D: usize>(&mut self, nl: &NeighborList, pos: &[Vector<D>], re: f64) {
+        let n = pos.len();
+        self.start.clear();
+        self.len.clear();
+        if nl.start.len() != n + 1 {
+            // no list yet: no pairs
+            self.start.resize(n + 1, 0);
+            self.len.resize(n, 0);
+            return;
+        }
+        self.start.extend_from_slice(&nl.start);
+        self.len.resize(n, 0);
+        let total = nl.index.len();
+        self.index.resize(total, 0);
+        self.weight.resize(total, 0.0);
+        // Slightly above `re^2`, so that the set also holds every pair with
+        // `w(sqrt(r2)) > 0` (the density and PPE test) and not only the pairs with
+        // `r2 < re^2` (the gradient test, which its users re-apply).
+        let re2 = re * re * (1.0 + 8.0 * f64::EPSILON);
+        let idx_rows = split_rows(&mut self.index, &self.start);
+        let w_rows = split_rows(&mut self.weight, &self.start);
+        idx_rows
+            .into_par_iter()
+            .zip(w_rows)
+            .zip(self.len.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, ((ir, wr), len))| {
+                let xi = pos[i];
+                let mut k = 0;
+                for &j in nl.of(i) {
+                    let r2 = (pos[j as usize] - xi).norm_squared();
+                    if r2 < re2 {
+                        ir[k] = j;
+                        wr[k] = weight(r2.sqrt(), re);
+                        k += 1;
+                    }
+                }
+                *len = k as u32;
+            });
+    }
+
+    /// Neighbours of `i` within `re` and their weights (possibly 0 exactly at `re` after
+    /// rounding).
+    #[inline]
+    pub fn of(&self, i: usize) -> (&[u32], &[f64]) {
+        let s = self.start[i];
+        let e = s + self.len[i] as usize;
+        (&self.index[s..e], &self.weight[s..e])
+    }
+}
