@@ -4,6 +4,7 @@ pub mod pairs;
 pub mod settings;
 pub mod simulation;
 pub mod timers;
+pub mod wall_cache;
 pub mod wall_terms;
 
 pub use settings::{

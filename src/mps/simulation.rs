@@ -10,6 +10,7 @@
 use super::pairs::{split_rows, NearPairs};
 use super::settings::{Settings, WallGradient, WallLaplacian, WallModelKind};
 use super::timers::PhaseTimers;
+use super::wall_cache::WallCache;
 use super::wall_terms::{self, WallSample};
 use crate::boundary::{CorrectionGrid, FlatWallTable};
 use crate::geometry::{ImplicitField, Vector};
@@ -83,6 +84,8 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     correction: Option<CorrectionGrid<D>>,
     particles: Particles<D>,
     wall_samples: Vec<WallSample<D>>,
+    /// Last wall evaluation per particle, to skip particles certainly far from the wall.
+    wall_cache: WallCache<D>,
     neighbors: NeighborList,
     neighbor_reference: Vec<Vector<D>>,
     /// Pairs within `re` at `x*` with their weights (density, PPE, gradient).
@@ -131,6 +134,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             correction,
             particles,
             wall_samples: vec![WallSample::far(); n],
+            wall_cache: WallCache::default(),
             neighbors: NeighborList::new(),
             neighbor_reference: Vec::new(),
             pairs: NearPairs::default(),
@@ -197,6 +201,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         if self.settings.wall_model == WallModelKind::Corrected {
             self.correction = correction;
         }
+        self.reset_wall_cache();
         self.update_wall_samples();
     }
 
@@ -234,7 +239,18 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         }
     }
 
+    /// Forget the last wall evaluations (the wall or the particle count changed).
+    fn reset_wall_cache(&mut self) {
+        let s = &self.settings;
+        let reach = self.table.re().max(s.wall_collision_distance * s.spacing);
+        self.wall_cache
+            .reset(self.particles.len(), reach + 2.0 * self.table.re());
+    }
+
     fn update_wall_samples(&mut self) {
+        if self.wall_cache.len() != self.particles.len() {
+            self.reset_wall_cache();
+        }
         let s = &self.settings;
         let tol = 1e-6 * s.spacing;
         let (wall, table, corr) = (&self.wall, &self.table, self.correction.as_ref());
@@ -242,10 +258,22 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let out = &mut self.wall_samples;
         out.resize(pos.len(), WallSample::far());
         let (est, all) = (s.distance, s.correct_all_wall_terms);
+        let cache = &mut self.wall_cache;
+        let reach = table.re();
         self.timers.time("wall", || {
-            out.par_iter_mut().zip(pos).for_each(|(o, x)| {
-                *o = wall_terms::sample(wall, x, est, tol, table, corr, all);
-            })
+            out.par_iter_mut()
+                .zip(pos)
+                .zip(cache.par_entries())
+                .for_each(|((o, x), mut c)| {
+                    // Certainly at least `re` away: `sample` would return `far` too.
+                    if c.certainly_beyond(x, reach) {
+                        *o = WallSample::far();
+                        return;
+                    }
+                    let (sd, normal) = wall_terms::wall_distance(wall, x, est, tol);
+                    c.record(x, sd);
+                    *o = wall_terms::sample_at(x, sd, normal, table, corr, all);
+                })
         });
     }
 
@@ -382,32 +410,45 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let (pos, vel) = (&self.particles.position, &self.particles.velocity);
         let nl = &self.neighbors;
         let dv = &mut self.scratch;
+        if self.wall_cache.len() != pos.len() {
+            let reach = self.table.re().max(wcd);
+            self.wall_cache
+                .reset(pos.len(), reach + 2.0 * self.table.re());
+        }
+        let cache = &mut self.wall_cache;
         self.timers.time("collision", || {
-            dv.par_iter_mut().enumerate().for_each(|(i, out)| {
-                let (xi, vi) = (pos[i], vel[i]);
-                let mut d = Vector::<D>::zeros();
-                for &j in nl.of(i) {
-                    let j = j as usize;
-                    let r = pos[j] - xi;
-                    let dist2 = r.norm_squared();
-                    if dist2 < cd * cd && dist2 > 0.0 {
-                        let dist = dist2.sqrt();
-                        let approach = (vi - vel[j]).dot(&r) / dist;
-                        if approach > 0.0 {
-                            d -= r * (0.5 * (1.0 + e) * approach / dist);
+            dv.par_iter_mut()
+                .zip(cache.par_entries())
+                .enumerate()
+                .for_each(|(i, (out, mut c))| {
+                    let (xi, vi) = (pos[i], vel[i]);
+                    let mut d = Vector::<D>::zeros();
+                    for &j in nl.of(i) {
+                        let j = j as usize;
+                        let r = pos[j] - xi;
+                        let dist2 = r.norm_squared();
+                        if dist2 < cd * cd && dist2 > 0.0 {
+                            let dist = dist2.sqrt();
+                            let approach = (vi - vel[j]).dot(&r) / dist;
+                            if approach > 0.0 {
+                                d -= r * (0.5 * (1.0 + e) * approach / dist);
+                            }
                         }
                     }
-                }
-                let vn = vi + d;
-                let (sd, n) = wall_terms::wall_distance(wall, &xi, est, tol);
-                if sd < wcd {
-                    let into = vn.dot(&n);
-                    if into < 0.0 {
-                        d -= n * ((1.0 + e) * into);
+                    let vn = vi + d;
+                    // Certainly at least `wcd` away: no wall collision.
+                    if !c.certainly_beyond(&xi, wcd) {
+                        let (sd, n) = wall_terms::wall_distance(wall, &xi, est, tol);
+                        c.record(&xi, sd);
+                        if sd < wcd {
+                            let into = vn.dot(&n);
+                            if into < 0.0 {
+                                d -= n * ((1.0 + e) * into);
+                            }
+                        }
                     }
-                }
-                *out = d;
-            });
+                    *out = d;
+                });
         });
         let dv = &self.scratch;
         let p = &mut self.particles;

@@ -89,6 +89,20 @@ pub fn sample<const D: usize, F: ImplicitField<D>>(
     correct_all: bool,
 ) -> WallSample<D> {
     let (s, normal) = wall_distance(wall, x, estimate, tol);
+    sample_at(x, s, normal, table, correction, correct_all)
+}
+
+/// The full wall sample of a particle at `x` whose signed distance and normal are
+/// `(s, normal)` (from [`wall_distance`]).
+#[inline]
+pub fn sample_at<const D: usize>(
+    x: &Vector<D>,
+    s: f64,
+    normal: Vector<D>,
+    table: &FlatWallTable,
+    correction: Option<&CorrectionGrid<D>>,
+    correct_all: bool,
+) -> WallSample<D> {
     if s >= table.re() {
         return WallSample::far();
     }
