@@ -19,6 +19,7 @@ pub struct NeighborList {
     cell_start: Vec<usize>,
     sorted: Vec<u32>,
     counts: Vec<usize>,
+    parts: Vec<Vec<u32>>,
 }
 
 impl NeighborList {
@@ -131,34 +132,38 @@ impl NeighborList {
                 }
             }
         };
+        // One pass: fixed blocks of particles collect their rows into their own buffers
+        // (in parallel), which are then concatenated in block order.
+        const BLOCK: usize = 256;
+        let blocks = n.div_ceil(BLOCK);
+        let mut parts = std::mem::take(&mut self.parts);
+        parts.resize_with(blocks, Vec::new);
         self.counts.clear();
         self.counts.resize(n, 0);
-        self.counts.par_iter_mut().enumerate().for_each(|(i, cnt)| {
-            let mut c = 0;
-            visit(i, &mut |_| c += 1);
-            *cnt = c;
-        });
+        parts
+            .par_iter_mut()
+            .zip(self.counts.par_chunks_mut(BLOCK))
+            .enumerate()
+            .for_each(|(b, (buf, counts))| {
+                buf.clear();
+                for (k, cnt) in counts.iter_mut().enumerate() {
+                    let i = b * BLOCK + k;
+                    let s = buf.len();
+                    visit(i, &mut |j| buf.push(j));
+                    buf[s..].sort_unstable();
+                    *cnt = buf.len() - s;
+                }
+            });
         self.start.resize(n + 1, 0);
         self.start[0] = 0;
         for i in 0..n {
             self.start[i + 1] = self.start[i] + self.counts[i];
         }
-        self.index.resize(self.start[n], 0);
-        let mut rows: Vec<&mut [u32]> = Vec::with_capacity(n);
-        let mut rest: &mut [u32] = &mut self.index;
-        for i in 0..n {
-            let (head, tail) = rest.split_at_mut(self.counts[i]);
-            rows.push(head);
-            rest = tail;
+        self.index.reserve(self.start[n]);
+        for buf in &parts {
+            self.index.extend_from_slice(buf);
         }
-        rows.into_par_iter().enumerate().for_each(|(i, row)| {
-            let mut k = 0;
-            visit(i, &mut |j| {
-                row[k] = j;
-                k += 1;
-            });
-            row.sort_unstable();
-        });
+        self.parts = parts;
     }
 }
 
