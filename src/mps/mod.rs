@@ -1,8 +1,10 @@
 //! The MPS solver: particle state, settings, and the semi-implicit step.
 
+pub mod pairs;
 pub mod settings;
 pub mod simulation;
 pub mod timers;
+pub mod wall_cache;
 pub mod wall_terms;
 
 pub use settings::{
