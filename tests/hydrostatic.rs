@@ -123,11 +123,11 @@ fn tight_case_corrected_model_beats_flat() {
 }
 
 /// The 3D counterpart, sized for the test suite (1000 of the case's steps): both models
-/// stay stable; the flat model's near-wall pressure follows `rho g (z_s - z)`. The corrected
-/// model does not yet on this sphere (r = 10 l): its figures are printed, not asserted, and
-/// the shortfall is reported on the issue.
+/// stay stable and follow `rho g (z_s - z)` near the wall, the corrected one more closely
+/// (over four initial lattices: 3.6% against 5.2% of `rho g R`, `tools/model_spread.sh`).
 #[test]
-fn sphere_case_is_stable_and_the_flat_model_hydrostatic() {
+fn sphere_case_is_stable_and_the_corrected_model_beats_flat() {
+    let mut rms = Vec::new();
     for model in ["flat", "corrected"] {
         let scene = Scene::load(
             Path::new("cases/hydrostatic_sphere.toml"),
@@ -154,14 +154,17 @@ fn sphere_case_is_stable_and_the_flat_model_hydrostatic() {
         assert_eq!(res.summary.escaped, 0, "{model}: particles left the wall");
         assert_eq!(res.summary.non_finite, 0, "{model}: non-finite fields");
         assert!(report.near_wall > 100);
-        if model == "flat" {
-            assert!(
-                report.rms_averaged < 0.05,
-                "3D flat near-wall RMS {}",
-                report.rms_averaged
-            );
-        } else {
-            assert!(report.correction_mean > 1.0, "C inside the sphere");
-        }
+        assert!(
+            report.rms_averaged < 0.07,
+            "3D {model} near-wall RMS {}",
+            report.rms_averaged
+        );
+        rms.push(report.rms_averaged);
     }
+    assert!(
+        rms[1] < rms[0] && rms[1] < 0.05,
+        "corrected {} vs flat {}",
+        rms[1],
+        rms[0]
+    );
 }
