@@ -67,10 +67,8 @@ impl<const D: usize> CorrectionGrid<D> {
     {
         let re = table.re();
         let origin = region.min;
-        let mut dims = [0usize; D];
-        for c in 0..D {
-            dims[c] = ((region.max[c] - region.min[c]) / h).ceil() as usize + 1;
-        }
+        let dims: [usize; D] =
+            std::array::from_fn(|c| ((region.max[c] - region.min[c]) / h).ceil() as usize + 1);
         let total: usize = dims.iter().product();
         let grid = PointGrid::new(dummies, re);
         let values: Vec<FlatWallValues> = (0..total)

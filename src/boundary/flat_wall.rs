@@ -216,8 +216,8 @@ fn flat_wall_sums_at<const D: usize>(l: f64, re: f64, d: f64, offset: [f64; 2]) 
         for idx in 0..lateral {
             let mut rest = idx;
             let mut t2 = 0.0;
-            for c in 0..D - 1 {
-                let off = ((rest % side) as i64 - k_lat) as f64 * l - offset[c];
+            for o in offset.iter().take(D - 1) {
+                let off = ((rest % side) as i64 - k_lat) as f64 * l - o;
                 rest /= side;
                 t2 += off * off;
             }
