@@ -136,7 +136,7 @@ fn default_method() -> MethodName {
     MethodName::Cg
 }
 fn default_precond() -> PreconditionerName {
-    PreconditionerName::Ic0
+    PreconditionerName::Jacobi
 }
 
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
