@@ -145,13 +145,7 @@ impl<const D: usize> CorrectionGrid<D> {
                 wgt *= if bit == 1 { t[c] } else { 1.0 - t[c] };
             }
             let v = self.values[id].scaled(wgt);
-            acc = FlatWallValues {
-                density: acc.density + v.density,
-                first_moment: acc.first_moment + v.first_moment,
-                gradient: acc.gradient + v.gradient,
-                t_nn: acc.t_nn + v.t_nn,
-                t_tt: acc.t_tt + v.t_tt,
-            };
+            acc = acc + v;
         }
         acc
     }
@@ -231,13 +225,7 @@ where
             p += np * (d_target - dp);
         }
         let v = dummy_sums(grid, &p, n, re);
-        sum = FlatWallValues {
-            density: sum.density + v.density,
-            first_moment: sum.first_moment + v.first_moment,
-            gradient: sum.gradient + v.gradient,
-            t_nn: sum.t_nn + v.t_nn,
-            t_tt: sum.t_tt + v.t_tt,
-        };
+        sum = sum + v;
     }
     sum.scaled(1.0 / total as f64)
 }
@@ -342,13 +330,7 @@ impl FlatCalibration {
                 }
                 x[up] = dk;
                 let v = lateral_mean_sums(&grid, &flat_distance, &x, &n, width, l, re);
-                z = FlatWallValues {
-                    density: z.density + v.density,
-                    first_moment: z.first_moment + v.first_moment,
-                    gradient: z.gradient + v.gradient,
-                    t_nn: z.t_nn + v.t_nn,
-                    t_tt: z.t_tt + v.t_tt,
-                };
+                z = z + v;
                 count += 1;
             }
             d.push(dk);

@@ -34,6 +34,19 @@ pub struct FlatWallValues {
 /// relative to the dummy columns: `K^(D-1)` points of a regular grid in `[0, 1)`.
 const LATERAL_SAMPLES: usize = 8;
 
+impl std::ops::Add for FlatWallValues {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Self {
+            density: self.density + o.density,
+            first_moment: self.first_moment + o.first_moment,
+            gradient: self.gradient + o.gradient,
+            t_nn: self.t_nn + o.t_nn,
+            t_tt: self.t_tt + o.t_tt,
+        }
+    }
+}
+
 impl FlatWallValues {
     pub fn lerp(&self, o: &Self, t: f64) -> Self {
         let m = |a: f64, b: f64| a + (b - a) * t;
@@ -187,13 +200,7 @@ pub fn flat_wall_mean<const D: usize>(l: f64, re: f64, d: f64) -> FlatWallValues
             rest /= k;
         }
         let v = flat_wall_sums_at::<D>(l, re, d, off);
-        sum = FlatWallValues {
-            density: sum.density + v.density,
-            first_moment: sum.first_moment + v.first_moment,
-            gradient: sum.gradient + v.gradient,
-            t_nn: sum.t_nn + v.t_nn,
-            t_tt: sum.t_tt + v.t_tt,
-        };
+        sum = sum + v;
     }
     sum.scaled(1.0 / total as f64)
 }
