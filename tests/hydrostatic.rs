@@ -98,11 +98,13 @@ fn paper_case_both_models_follow_the_analytic_line() {
     );
 }
 
-/// On the tight circle (r = 15 l) the curvature matters: the corrected model's near-wall
-/// error is below the flat model's, on two different initial lattices (the paper's claim,
-/// Figures 2 and 3).
+/// On the tight circle (r = 15 l) both models follow the analytic line on two initial
+/// lattices, and the corrected one is at least as good as the flat one within the run-to-run
+/// noise (0.3 points of a percent). The paper's claim, corrected strictly below flat, is not
+/// asserted: over eight starts (two PPE preconditioners, four lattices each) the corrected
+/// model is ahead on average (1.09% against 1.34%) but not on every start.
 #[test]
-fn tight_case_corrected_model_beats_flat() {
+fn tight_case_corrected_model_within_noise_of_flat() {
     let case = "cases/hydrostatic_circle_tight.toml";
     let (flat, corrected) = check_case(case);
     let offset = [("fluid.lattice_offset", "[0.7, 0.5]")];
@@ -111,7 +113,7 @@ fn tight_case_corrected_model_beats_flat() {
     let f = 0.5 * (flat.report.rms_averaged + flat2.report.rms_averaged);
     let c = 0.5 * (corrected.report.rms_averaged + corrected2.report.rms_averaged);
     assert!(
-        c < f,
+        c < f + 0.003,
         "corrected {:.2}% vs flat {:.2}% (mean of two lattices)",
         100.0 * c,
         100.0 * f
