@@ -82,6 +82,28 @@ enum Command {
     },
 }
 
+/// Load a case, printing its one-line error and giving exit status 2 when it is invalid.
+fn load(case: &std::path::Path, set: &[(String, String)]) -> Result<Scene, ExitCode> {
+    Scene::load(case, set).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })
+}
+
+/// Print a result as pretty JSON, or its error.
+fn print_json<T: serde::Serialize, E: std::fmt::Display>(r: Result<T, E>) -> ExitCode {
+    match r {
+        Ok(v) => {
+            println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
@@ -93,12 +115,9 @@ fn main() -> ExitCode {
             average_last,
             quiet,
         } => {
-            let scene = match Scene::load(&case, &set) {
+            let scene = match load(&case, &set) {
                 Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
+                Err(code) => return code,
             };
             if !quiet {
                 let effects: Vec<String> = scene
@@ -155,26 +174,15 @@ fn main() -> ExitCode {
             out,
             average_last,
         } => {
-            let scene = match Scene::load(&case, &set) {
+            let scene = match load(&case, &set) {
                 Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
+                Err(code) => return code,
             };
-            match imps::figures::hydrostatic_figures(&scene, &out, average_last) {
-                Ok(report) => {
-                    println!(
-                        "{}",
-                        serde_json::to_string_pretty(&report).unwrap_or_default()
-                    );
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::FAILURE
-                }
-            }
+            print_json(imps::figures::hydrostatic_figures(
+                &scene,
+                &out,
+                average_last,
+            ))
         }
         Command::Hydrostatic {
             case,
@@ -182,12 +190,9 @@ fn main() -> ExitCode {
             set,
             average_last,
         } => {
-            let scene = match Scene::load(&case, &set) {
+            let scene = match load(&case, &set) {
                 Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
+                Err(code) => return code,
             };
             let opts = RunOptions {
                 steps: steps.map(|s| s as usize),
@@ -207,12 +212,9 @@ fn main() -> ExitCode {
             }
         }
         Command::Check { case, set } => {
-            let scene = match Scene::load(&case, &set) {
+            let scene = match load(&case, &set) {
                 Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
+                Err(code) => return code,
             };
             let built = match scene.case.dimension {
                 2 => scene.build::<2>().map(|s| s.particles.len()),

@@ -15,6 +15,20 @@ struct Outcome {
     median_speed: f64,
 }
 
+/// Print a run's figures (shown with `--nocapture`; the note quotes them).
+fn describe(label: &str, report: &HydrostaticReport, median_speed: f64) {
+    eprintln!(
+        "{label}: near-wall RMS {:.2}% avg / {:.2}% inst of rho g H, bias {:.2}%, close {}/{}, median speed {:.4} m/s, C {:.3}",
+        100.0 * report.rms_averaged,
+        100.0 * report.rms_instantaneous,
+        100.0 * report.bias_averaged,
+        report.close_count,
+        report.near_wall,
+        median_speed,
+        report.correction_mean
+    );
+}
+
 fn run(case: &str, model: &str) -> Outcome {
     run_with(case, model, &[])
 }
@@ -29,15 +43,10 @@ fn run_with(case: &str, model: &str, extra: &[(&str, &str)]) -> Outcome {
     };
     let res = run_dim::<2>(&scene, &opts).expect("run completes");
     let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
-    eprintln!(
-        "{case} {model} {extra:?}: near-wall RMS {:.2}% avg / {:.2}% inst of rho g H, bias {:.2}%, close {}/{}, median speed {:.4} m/s, C {:.3}",
-        100.0 * report.rms_averaged,
-        100.0 * report.rms_instantaneous,
-        100.0 * report.bias_averaged,
-        report.close_count,
-        report.near_wall,
+    describe(
+        &format!("{case} {model} {extra:?}"),
+        &report,
         res.summary.median_speed,
-        report.correction_mean
     );
     Outcome {
         report,
@@ -143,15 +152,10 @@ fn sphere_case_is_stable_and_the_corrected_model_beats_flat() {
         };
         let res = run_dim::<3>(&scene, &opts).expect("run completes");
         let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
-        eprintln!(
-            "sphere {model}: near-wall RMS {:.2}% avg / {:.2}% inst, bias {:.2}%, close {}/{}, median speed {:.4} m/s, C {:.3}",
-            100.0 * report.rms_averaged,
-            100.0 * report.rms_instantaneous,
-            100.0 * report.bias_averaged,
-            report.close_count,
-            report.near_wall,
+        describe(
+            &format!("sphere {model}"),
+            &report,
             res.summary.median_speed,
-            report.correction_mean
         );
         assert_eq!(res.summary.escaped, 0, "{model}: particles left the wall");
         assert_eq!(res.summary.non_finite, 0, "{model}: non-finite fields");
