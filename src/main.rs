@@ -200,16 +200,7 @@ fn main() -> ExitCode {
                 out: None,
                 progress: true,
             };
-            match imps::analysis::run_hydrostatic(&scene, &opts) {
-                Ok(v) => {
-                    println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::FAILURE
-                }
-            }
+            print_json(imps::analysis::run_hydrostatic(&scene, &opts))
         }
         Command::Check { case, set } => {
             let scene = match load(&case, &set) {
