@@ -223,17 +223,27 @@ pub(crate) fn spmv_dot<C: ColIdx>(
         spmv_rows(a, first, p, qc);
         dot_seq(&p[first..first + qc.len()], qc)
     };
+    chunked_sum(q, parallel, chunk)
+}
+
+/// Apply `chunk(c, slice)` to the `CHUNK`-sized slices of `buf` (in parallel or not) and
+/// sum the returned values in chunk order, so the result does not depend on threads.
+fn chunked_sum(
+    buf: &mut [f64],
+    parallel: bool,
+    chunk: impl Fn(usize, &mut [f64]) -> f64 + Sync,
+) -> f64 {
     if parallel {
-        let partial: Vec<f64> = q
+        let partial: Vec<f64> = buf
             .par_chunks_mut(CHUNK)
             .enumerate()
-            .map(|(c, qc)| chunk(c, qc))
+            .map(|(c, b)| chunk(c, b))
             .collect();
         partial.iter().sum()
     } else {
-        q.chunks_mut(CHUNK)
+        buf.chunks_mut(CHUNK)
             .enumerate()
-            .map(|(c, qc)| chunk(c, qc))
+            .map(|(c, b)| chunk(c, b))
             .fold(0.0, |s, v| s + v)
     }
 }
@@ -291,19 +301,7 @@ pub(crate) fn residual<C: ColIdx>(
         }
         dot_seq(rc, rc)
     };
-    if parallel {
-        let partial: Vec<f64> = r
-            .par_chunks_mut(CHUNK)
-            .enumerate()
-            .map(|(c, rc)| chunk(c, rc))
-            .collect();
-        partial.iter().sum()
-    } else {
-        r.chunks_mut(CHUNK)
-            .enumerate()
-            .map(|(c, rc)| chunk(c, rc))
-            .fold(0.0, |s, v| s + v)
-    }
+    chunked_sum(r, parallel, chunk)
 }
 
 /// `x += alpha p; r -= alpha q`; if `dinv` is given also `z = dinv .* r`.
