@@ -18,3 +18,5 @@ pub mod neighbors;
 pub mod rng;
 pub mod run;
 pub mod scene;
+pub mod schedule;
+pub mod wall_driver;

@@ -3,7 +3,9 @@
 //! over [`run_case`]; tests and other front ends call the same functions.
 
 use crate::boundary::dummy::{Arrangement, DummySettings};
-use crate::boundary::{precompute, CorrectionBand, FlatWallTable, PrecomputeSettings};
+use crate::boundary::{
+    precompute, CorrectionBand, FlatCalibration, FlatWallTable, PrecomputeSettings,
+};
 use crate::geometry::{Aabb, Vector, Wall};
 use crate::io::csv::FinalCsv;
 use crate::io::summary::{PrecomputeSummary, Summary, SummaryJson};
@@ -12,6 +14,7 @@ use crate::mps::wall_terms::wall_distance;
 use crate::mps::{Particles, Settings, Simulation, StepError, WallModelKind};
 use crate::scene::schema::ArrangementName;
 use crate::scene::{Scene, SceneError};
+use crate::wall_driver::WallDriver;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -36,6 +39,8 @@ pub enum RunError {
     Step(#[from] StepError),
     #[error("output: {0}")]
     Io(#[from] std::io::Error),
+    #[error("wall schedule: {0}")]
+    Wall(crate::geometry::ParamError),
 }
 
 /// The result of a run: its summary and the final particle state with the averaged
@@ -96,10 +101,18 @@ pub fn correction_region<const D: usize>(
     Aabb::new(lo, hi).inflated(2.0 * re)
 }
 
+/// The corrected model's precomputation of a run: its summary and what a later partial
+/// recompute (a moved wall) reuses.
+pub struct Precomputation {
+    pub summary: PrecomputeSummary,
+    pub settings: PrecomputeSettings,
+    pub calibration: FlatCalibration,
+}
+
 /// Build the simulation of a scene, running the precomputation for the corrected model.
 pub fn build_simulation<const D: usize>(
     scene: &Scene,
-) -> Result<(Simulation<D, Wall<D>>, Option<PrecomputeSummary>), SceneError> {
+) -> Result<(Simulation<D, Wall<D>>, Option<Precomputation>), SceneError> {
     let setup = scene.build::<D>()?;
     let s = &setup.settings;
     let mut pre_summary = None;
@@ -113,11 +126,15 @@ pub fn build_simulation<const D: usize>(
             (d.abs(), n)
         };
         let out = precompute(&setup.wall, dist, &table, &region, &pre);
-        pre_summary = Some(PrecomputeSummary {
-            dummy_particles: out.dummy_count,
-            grid_nodes: out.grid.len(),
-            dummy_seconds: out.dummy_seconds,
-            grid_seconds: out.grid_seconds,
+        pre_summary = Some(Precomputation {
+            summary: PrecomputeSummary {
+                dummy_particles: out.dummy_count,
+                grid_nodes: out.grid.len(),
+                dummy_seconds: out.dummy_seconds,
+                grid_seconds: out.grid_seconds,
+            },
+            settings: pre,
+            calibration: out.calibration,
         });
         Some(out.grid)
     } else {
@@ -127,14 +144,36 @@ pub fn build_simulation<const D: usize>(
     Ok((sim, pre_summary))
 }
 
+/// The wall driver of a scene: its schedule and, for the corrected model, the recompute
+/// plan of its precomputation.
+pub fn wall_driver<const D: usize>(
+    scene: &Scene,
+    sim: &Simulation<D, Wall<D>>,
+    precompute: Option<&Precomputation>,
+) -> WallDriver {
+    let schedule = scene
+        .case
+        .schedule
+        .iter()
+        .map(|s| {
+            let init = sim.wall().params().get(&s.param).unwrap_or(0.0);
+            (s.param.clone(), s.motion.clone(), init)
+        })
+        .collect();
+    let tol = scene.case.wall.correction.recompute_tolerance * sim.settings().spacing;
+    let plan = precompute.map(|p| (p.settings.clone(), p.calibration.clone()));
+    WallDriver::new(sim, schedule, plan, tol)
+}
+
 /// Run a built simulation for `steps` steps, feeding `sinks`.
 pub fn run_simulation<const D: usize>(
     scene: &Scene,
     mut sim: Simulation<D, Wall<D>>,
-    precompute: Option<PrecomputeSummary>,
+    precompute: Option<Precomputation>,
     opts: &RunOptions,
     sinks: &mut [Box<dyn Sink<D>>],
 ) -> Result<RunResult<D>, RunError> {
+    let mut driver = wall_driver(scene, &sim, precompute.as_ref());
     let steps = opts.steps.unwrap_or(scene.case.numerics.steps);
     let interval = scene.case.output.interval;
     let n = sim.particles().len();
@@ -156,6 +195,11 @@ pub fn run_simulation<const D: usize>(
         (0usize, 0, 0.0, 0.0f64, 0);
     let t0 = Instant::now();
     for k in 0..steps {
+        if let Some(update) = driver.before_step(&mut sim).map_err(RunError::Wall)? {
+            for s in sinks.iter_mut() {
+                s.wall_update(&update)?;
+            }
+        }
         let st = sim.step()?;
         it_sum += st.ppe_iterations;
         it_max = it_max.max(st.ppe_iterations);
@@ -234,7 +278,9 @@ pub fn run_simulation<const D: usize>(
         lambda: c.lambda,
         sound_speed: s.sound_speed,
         dt: s.dt,
-        precompute,
+        free_surface: s.free_surface.name().to_string(),
+        precompute: precompute.map(|p| p.summary),
+        wall_updates: driver.is_scheduled().then(|| driver.stats.clone()),
     };
     let frame = Frame {
         step: sim.step_count(),

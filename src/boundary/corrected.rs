@@ -42,6 +42,19 @@ pub struct CorrectionGrid<const D: usize> {
     /// Per node: the ratios of the dummy sums to the flat table's, for the density
     /// (`C_m`) and each moment (see `flat_wall`).
     values: Vec<FlatWallValues>,
+    /// Per node: the signed wall distance its value was computed at (to find where a
+    /// changed wall moved).
+    node_distance: Vec<f64>,
+}
+
+/// What computing a node needs besides the wall.
+struct NodeContext<'a, const D: usize> {
+    table: &'a FlatWallTable,
+    dummies: &'a PointGrid<D>,
+    band: CorrectionBand,
+    calibration: &'a FlatCalibration,
+    width: f64,
+    l: f64,
 }
 
 impl<const D: usize> CorrectionGrid<D> {
@@ -65,47 +78,168 @@ impl<const D: usize> CorrectionGrid<D> {
         F: ImplicitField<D>,
         G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
     {
-        let re = table.re();
         let origin = region.min;
         let dims: [usize; D] =
             std::array::from_fn(|c| ((region.max[c] - region.min[c]) / h).ceil() as usize + 1);
         let total: usize = dims.iter().product();
-        let grid = PointGrid::new(dummies, re);
-        let values: Vec<FlatWallValues> = (0..total)
-            .into_par_iter()
-            .map(|idx| {
-                let mut rest = idx;
-                let mut x = origin;
-                for c in 0..D {
-                    x[c] += (rest % dims[c]) as f64 * h;
-                    rest /= dims[c];
-                }
+        let mut grid = Self {
+            origin,
+            h,
+            dims,
+            values: vec![FlatWallValues::ones(); total],
+            node_distance: vec![f64::INFINITY; total],
+        };
+        let all: Vec<usize> = (0..total).collect();
+        let ctx = NodeContext {
+            table,
+            dummies: &PointGrid::new(dummies, table.re()),
+            band,
+            calibration,
+            width,
+            l,
+        };
+        grid.compute_nodes(wall, &distance, &ctx, &all);
+        grid
+    }
+
+    /// Position of node `idx`.
+    fn node(&self, idx: usize) -> Vector<D> {
+        let mut rest = idx;
+        let mut x = self.origin;
+        for c in 0..D {
+            x[c] += (rest % self.dims[c]) as f64 * self.h;
+            rest /= self.dims[c];
+        }
+        x
+    }
+
+    /// (Re)compute the nodes `ids` from the dummies of `ctx`.
+    fn compute_nodes<F, G>(
+        &mut self,
+        wall: &F,
+        distance: &G,
+        ctx: &NodeContext<'_, D>,
+        ids: &[usize],
+    ) where
+        F: ImplicitField<D>,
+        G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
+    {
+        let re = ctx.table.re();
+        let h = self.h;
+        let this = &*self;
+        let out: Vec<(FlatWallValues, f64)> = ids
+            .par_iter()
+            .map(|&idx| {
+                let x = this.node(idx);
                 let f = wall.value(&x);
                 let (d, n) = distance(&x);
                 if !d.is_finite() || n.norm_squared() == 0.0 {
-                    return FlatWallValues::ones();
+                    return (FlatWallValues::ones(), f64::INFINITY);
                 }
                 // Signed distance: negative behind the wall.
                 let s = if f > 0.0 { d } else { -d };
                 if s >= re + 2.0 * h {
-                    return FlatWallValues::ones();
+                    return (FlatWallValues::ones(), s);
                 }
-                let dc = s.clamp(band.d_lo, band.d_hi);
+                let dc = s.clamp(ctx.band.d_lo, ctx.band.d_hi);
                 let xp = x + n * (dc - s);
-                let flat = table.mean_values(dc).times(&calibration.eval(dc));
-                if flat.density > 0.0 {
-                    lateral_mean_sums(&grid, &distance, &xp, &n, width, l, re).ratio(&flat)
+                let flat = ctx.table.mean_values(dc).times(&ctx.calibration.eval(dc));
+                let v = if flat.density > 0.0 {
+                    lateral_mean_sums(ctx.dummies, distance, &xp, &n, ctx.width, ctx.l, re)
+                        .ratio(&flat)
                 } else {
                     FlatWallValues::ones()
-                }
+                };
+                (v, s)
             })
             .collect();
-        Self {
-            origin,
-            h,
-            dims,
-            values,
+        for (&idx, (v, s)) in ids.iter().zip(out) {
+            self.values[idx] = v;
+            self.node_distance[idx] = s;
         }
+    }
+
+    /// The nodes whose signed distance to `wall` (by `distance`) differs by more than
+    /// `tolerance` from the one their value was computed at: where the wall changed.
+    pub fn changed_nodes<F, G>(
+        &self,
+        wall: &F,
+        distance: &G,
+        reach: f64,
+        tolerance: f64,
+    ) -> Vec<usize>
+    where
+        F: ImplicitField<D>,
+        G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
+    {
+        (0..self.values.len())
+            .into_par_iter()
+            .filter(|&idx| {
+                let x = self.node(idx);
+                let (d, _) = distance(&x);
+                let s = if wall.value(&x) > 0.0 { d } else { -d };
+                let old = self.node_distance[idx];
+                // Nodes beyond the wall's reach before and after do not matter.
+                if !(s.abs() < reach || old.abs() < reach) {
+                    return false;
+                }
+                !((s - old).abs() <= tolerance)
+            })
+            .collect()
+    }
+
+    /// Recompute `C_m` at the nodes inside `region` from `dummies` placed for the changed
+    /// wall (they must cover `region` grown by `re`); returns the number of nodes redone.
+    #[allow(clippy::too_many_arguments)]
+    pub fn refresh<F, G>(
+        &mut self,
+        wall: &F,
+        distance: G,
+        table: &FlatWallTable,
+        dummies: &[Vector<D>],
+        region: &Aabb<D>,
+        band: CorrectionBand,
+        calibration: &FlatCalibration,
+        width: f64,
+        l: f64,
+    ) -> usize
+    where
+        F: ImplicitField<D>,
+        G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
+    {
+        let ids: Vec<usize> = (0..self.values.len())
+            .filter(|&idx| region.contains(&self.node(idx)))
+            .collect();
+        let ctx = NodeContext {
+            table,
+            dummies: &PointGrid::new(dummies, table.re()),
+            band,
+            calibration,
+            width,
+            l,
+        };
+        self.compute_nodes(wall, &distance, &ctx, &ids);
+        ids.len()
+    }
+
+    /// The box of the grid.
+    pub fn extent(&self) -> Aabb<D> {
+        let max = Vector::<D>::from_fn(|c, _| self.origin[c] + (self.dims[c] - 1) as f64 * self.h);
+        Aabb::new(self.origin, max)
+    }
+
+    /// The box around the given nodes.
+    pub fn nodes_box(&self, ids: &[usize]) -> Option<Aabb<D>> {
+        let first = self.node(*ids.first()?);
+        let (mut lo, mut hi) = (first, first);
+        for &i in ids {
+            let x = self.node(i);
+            for c in 0..D {
+                lo[c] = lo[c].min(x[c]);
+                hi[c] = hi[c].max(x[c]);
+            }
+        }
+        Some(Aabb::new(lo, hi))
     }
 
     /// Number of grid nodes.
@@ -152,15 +286,7 @@ impl<const D: usize> CorrectionGrid<D> {
 
     /// Grid nodes and values, for figures and tests.
     pub fn nodes(&self) -> impl Iterator<Item = (Vector<D>, f64)> + '_ {
-        (0..self.values.len()).map(move |idx| {
-            let mut rest = idx;
-            let mut x = self.origin;
-            for c in 0..D {
-                x[c] += (rest % self.dims[c]) as f64 * self.h;
-                rest /= self.dims[c];
-            }
-            (x, self.values[idx].density)
-        })
+        (0..self.values.len()).map(move |idx| (self.node(idx), self.values[idx].density))
     }
 }
 

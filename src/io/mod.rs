@@ -21,6 +21,10 @@ pub trait Sink<const D: usize> {
     fn frame(&mut self, _frame: &Frame<D>) -> std::io::Result<()> {
         Ok(())
     }
+    /// A wall-parameter change (scheduled or from a controller), before the step it acts on.
+    fn wall_update(&mut self, _update: &crate::wall_driver::WallUpdate) -> std::io::Result<()> {
+        Ok(())
+    }
     /// The final state and the run summary.
     fn finish(&mut self, frame: &Frame<D>, summary: &summary::Summary) -> std::io::Result<()>;
 }

@@ -37,7 +37,12 @@ pub struct Summary {
     pub lambda: f64,
     pub sound_speed: f64,
     pub dt: f64,
+    /// Free-surface detection method.
+    pub free_surface: String,
     pub precompute: Option<PrecomputeSummary>,
+    /// Wall-parameter updates and `C_m` recomputes (scenes with moving walls).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wall_updates: Option<crate::wall_driver::WallUpdateStats>,
 }
 
 #[derive(Clone, Debug, Default, Serialize)]

@@ -8,7 +8,7 @@ pub mod wall_cache;
 pub mod wall_terms;
 
 pub use settings::{
-    CorrectionTerms, DistanceEstimate, Effects, Settings, WallGradient, WallLaplacian,
+    CorrectionTerms, DistanceEstimate, Effects, FreeSurface, Settings, WallGradient, WallLaplacian,
     WallModelKind,
 };
 pub use simulation::{Particles, Simulation, StepError, StepStats};

@@ -78,6 +78,7 @@ pub struct Effects {
     pub viscosity: bool,
     pub collision: bool,
     pub compressibility: bool,
+    pub moving_wall: bool,
 }
 
 impl Effects {
@@ -96,7 +97,35 @@ impl Effects {
         if self.compressibility {
             v.push("compressibility");
         }
+        if self.moving_wall {
+            v.push("moving_wall");
+        }
         v
+    }
+}
+
+/// Free-surface detection: which particles get the Dirichlet condition `p = 0`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FreeSurface {
+    /// `n*_i < beta n0` (Koshizuka & Oka 1996; the paper's, `beta = 0.97`).
+    NumberDensity,
+    /// Fewer neighbours than `beta_n N0`, `N0` the lattice's count within `re`
+    /// (Tanaka & Masunaga 2010, `beta_n = 0.85`).
+    NeighborCount { beta_n: f64 },
+    /// `n*_i < beta n0` and an asymmetric neighbourhood,
+    /// `|(1/n0) sum_j (x_j - x_i) w_ij + wall part| > alpha l` (Khayyer, Gotoh & Shao 2009
+    /// auxiliary condition; `alpha = 0.2`): interior particles that lost a neighbour keep
+    /// their pressure.
+    Distribution { alpha: f64 },
+}
+
+impl FreeSurface {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::NumberDensity => "number_density",
+            Self::NeighborCount { .. } => "neighbor_count",
+            Self::Distribution { .. } => "distribution",
+        }
     }
 }
 
@@ -107,8 +136,10 @@ pub struct Settings<const D: usize> {
     pub spacing: f64,
     /// Effective radius `re` [m].
     pub re: f64,
-    /// Time step [s].
+    /// Time step [s] (the largest one when `cfl` is set).
     pub dt: f64,
+    /// Courant limit: each step takes `min(dt, cfl l / max |v|)`.
+    pub cfl: Option<f64>,
     /// Density `rho` [kg/m^3].
     pub density: f64,
     /// Kinematic viscosity `nu` [m^2/s] (used when `effects.viscosity`).
@@ -119,6 +150,7 @@ pub struct Settings<const D: usize> {
     pub sound_speed: f64,
     /// Free-surface threshold `beta`: `n < beta n0` means `p = 0` (paper: 0.97).
     pub surface_threshold: f64,
+    pub free_surface: FreeSurface,
     /// Clip negative pressure to zero after the solve (as MPS-Basic does).
     pub clamp_negative_pressure: bool,
     /// Particle-particle collision distance as a fraction of `l`.

@@ -8,7 +8,7 @@
 //! 6. correction `v += dt a`, `x += dt^2 a`.
 
 use super::pairs::{split_rows, NearPairs};
-use super::settings::{Settings, WallGradient, WallLaplacian, WallModelKind};
+use super::settings::{FreeSurface, Settings, WallGradient, WallLaplacian, WallModelKind};
 use super::timers::PhaseTimers;
 use super::wall_cache::WallCache;
 use super::wall_terms::{self, WallSample};
@@ -30,6 +30,8 @@ pub struct StepStats {
     pub ppe_unknowns: usize,
     pub max_speed: f64,
     pub surface_particles: usize,
+    /// The step's time step [s] (varies under a CFL limit).
+    pub dt: f64,
 }
 
 /// A failed step (the state is left as it was before the failing phase).
@@ -37,8 +39,10 @@ pub struct StepStats {
 pub enum StepError {
     #[error("pressure solve failed at step {step}: {source}")]
     Pressure { step: usize, source: SolveError },
-    #[error("the simulation diverged at step {step}: a particle speed is {speed} m/s")]
-    Diverged { step: usize, speed: f64 },
+    #[error(
+        "the simulation diverged at step {step}: a particle speed is {speed} m/s (the limit is re/dt = {limit} m/s)"
+    )]
+    Diverged { step: usize, speed: f64, limit: f64 },
 }
 
 /// Particle state, structure of arrays.
@@ -100,6 +104,13 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     solver: PpeSolver,
     scratch: Vec<Vector<D>>,
     min_pressure: Vec<f64>,
+    /// Per particle: the wall's normal velocity `u_w . n` during the next step (empty while
+    /// the wall is at rest), from [`Simulation::move_wall`].
+    wall_speed: Vec<f64>,
+    /// Neighbours within `re` of a lattice particle, `N0` (neighbour-count surface test).
+    lattice_count: f64,
+    /// The largest time step (`settings.dt` is the current one when a CFL limit is set).
+    dt_max: f64,
     step: usize,
     time: f64,
     timers: PhaseTimers,
@@ -125,7 +136,17 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             WallModelKind::Corrected => correction,
         };
         let n = particles.len();
+        let mut lattice_count = 0.0;
+        crate::kernel::for_each_lattice_offset::<D>(l, settings.re, |e| {
+            if weight(e.norm(), settings.re) > 0.0 {
+                lattice_count += 1.0;
+            }
+        });
+        let dt_max = settings.dt;
         let mut sim = Self {
+            wall_speed: Vec::new(),
+            lattice_count,
+            dt_max,
             skin: 0.4 * l,
             settings,
             wall,
@@ -205,6 +226,51 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         self.update_wall_samples();
     }
 
+    /// Move the wall: `wall` is its state at the end of the next step, `interval` the time
+    /// since the current one. The wall's normal velocity at each particle near it,
+    /// `u_n = (s_old - s_new) / interval` (signed distances `s`), enters the next step's
+    /// wall collision and viscosity terms. `correction` is the grid of the moved wall.
+    pub fn move_wall(&mut self, wall: F, correction: Option<CorrectionGrid<D>>, interval: f64) {
+        let s = &self.settings;
+        let (est, tol) = (s.distance, 1e-6 * s.spacing);
+        let reach = self.table.re().max(s.wall_collision_distance * s.spacing);
+        let (old, pos) = (&self.wall, &self.particles.position);
+        let ws = &self.wall_samples;
+        let speed: Vec<f64> = pos
+            .par_iter()
+            .zip(ws)
+            .map(|(x, w)| {
+                // The sample is from the last step; a wall moving less than `reach` per
+                // step cannot reach a particle farther than `2 reach`.
+                if interval <= 0.0 || w.distance > 2.0 * reach {
+                    return 0.0;
+                }
+                let (s0, _) = wall_terms::wall_distance(old, x, est, tol);
+                let (s1, _) = wall_terms::wall_distance(&wall, x, est, tol);
+                let u = (s0 - s1) / interval;
+                if u.is_finite() {
+                    u
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        self.wall_speed = speed;
+        self.replace_wall(wall, correction);
+    }
+
+    /// Take the correction grid out (to update it for a changed wall and hand it back
+    /// through [`Simulation::move_wall`] or [`Simulation::replace_wall`]).
+    pub fn take_correction(&mut self) -> Option<CorrectionGrid<D>> {
+        self.correction.take()
+    }
+
+    /// The wall's normal velocity at particle `i` during this step.
+    #[inline]
+    fn wall_speed_of(speed: &[f64], i: usize) -> f64 {
+        speed.get(i).copied().unwrap_or(0.0)
+    }
+
     /// Gravity at the current step: ramped smoothly from zero over the settling steps.
     fn gravity(&self) -> Vector<D> {
         if !self.settings.effects.gravity {
@@ -277,11 +343,17 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         });
     }
 
+    /// Number density `n*_i` with the wall part, and the free-surface flags of the chosen
+    /// detection (see [`FreeSurface`]).
     fn update_number_density(&mut self) {
         let re = self.settings.re;
+        let l = self.settings.spacing;
         let nl = &self.neighbors;
         let ws = &self.wall_samples;
-        let beta_n0 = self.settings.surface_threshold * self.constants.n0;
+        let n0 = self.constants.n0;
+        let beta_n0 = self.settings.surface_threshold * n0;
+        let method = self.settings.free_surface;
+        let n_count = self.lattice_count;
         let p = &mut self.particles;
         let pos = &p.position;
         let pairs = &mut self.pairs;
@@ -294,19 +366,49 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                 .enumerate()
                 .for_each(|(i, (n, s))| {
                     let mut sum = ws[i].values.density;
+                    let (js, wj) = pairs.of(i);
                     // Terms beyond `re` are +0 and the order is the candidates' order, so
                     // this is the sum over all candidates.
-                    for &w in pairs.of(i).1 {
+                    for &w in wj {
                         sum += w;
                     }
                     *n = sum;
-                    *s = sum < beta_n0;
+                    *s = match method {
+                        FreeSurface::NumberDensity => sum < beta_n0,
+                        FreeSurface::NeighborCount { beta_n } => {
+                            // Wall part: the lattice's count in proportion to the wall's
+                            // share of the number density.
+                            let fluid = wj.iter().filter(|&&w| w > 0.0).count() as f64;
+                            fluid + n_count * ws[i].values.density / n0 < beta_n * n_count
+                        }
+                        FreeSurface::Distribution { alpha } => {
+                            sum < beta_n0 && {
+                                let xi = pos[i];
+                                // The wall's virtual particles lie along `-n`: their first
+                                // moment is `S(d) n` (`S < 0`).
+                                let mut m = ws[i].normal * ws[i].values.first_moment;
+                                for (&j, &w) in js.iter().zip(wj) {
+                                    m += (pos[j as usize] - xi) * w;
+                                }
+                                m.norm() / n0 > alpha * l
+                            }
+                        }
+                    };
                 });
         });
     }
 
     /// Advance one time step.
     pub fn step(&mut self) -> Result<StepStats, StepError> {
+        if let Some(cfl) = self.settings.cfl {
+            let v = self.last.max_speed;
+            let limit = if v > 0.0 {
+                cfl * self.settings.spacing / v
+            } else {
+                f64::INFINITY
+            };
+            self.settings.dt = self.dt_max.min(limit);
+        }
         let dt = self.settings.dt;
         let g = self.gravity();
         self.ensure_neighbors();
@@ -320,6 +422,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         self.update_number_density();
         let info = self.solve_pressure(g)?;
         self.correct(g);
+        self.wall_speed.clear();
         self.step += 1;
         self.time += dt;
         let max_speed = self.particles.velocity.par_iter().map(|v| v.norm()).reduce(
@@ -332,10 +435,13 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                 }
             },
         );
-        if !max_speed.is_finite() {
+        // A particle that crosses more than `re` in one step has left every neighbourhood
+        // the step assumed: the state is no longer a solution, whatever its numbers.
+        if !max_speed.is_finite() || max_speed * dt > self.settings.re {
             return Err(StepError::Diverged {
                 step: self.step,
                 speed: max_speed,
+                limit: self.settings.re / dt,
             });
         }
         self.last = StepStats {
@@ -345,6 +451,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             ppe_residual: info.1,
             ppe_converged: info.2,
             ppe_unknowns: self.rhs.len(),
+            dt,
             max_speed,
             surface_particles: self.particles.surface.iter().filter(|&&s| s).count(),
         };
@@ -360,6 +467,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             let re = s.re;
             let (pos, vel) = (&self.particles.position, &self.particles.velocity);
             let (nl, ws) = (&self.neighbors, &self.wall_samples);
+            let speed = &self.wall_speed;
             let acc = &mut self.scratch;
             self.timers.time("viscosity", || {
                 acc.par_iter_mut().enumerate().for_each(|(i, a)| {
@@ -372,8 +480,10 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                             lap += (vel[j] - vi) * w;
                         }
                     }
-                    // Wall part: a no-slip wall at rest, `-nu 2D/(lambda n0) v_i n_iw`.
-                    lap -= vi * ws[i].values.density;
+                    // Wall part: a no-slip wall, `nu 2D/(lambda n0) (u_w - v_i) n_iw`, with
+                    // the wall's normal velocity `u_w = u_n n`.
+                    let uw = ws[i].normal * Self::wall_speed_of(speed, i);
+                    lap += (uw - vi) * ws[i].values.density;
                     *a = lap * coef;
                 });
             });
@@ -409,6 +519,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let tol = 1e-6 * l;
         let (pos, vel) = (&self.particles.position, &self.particles.velocity);
         let nl = &self.neighbors;
+        let speed = &self.wall_speed;
         let dv = &mut self.scratch;
         if self.wall_cache.len() != pos.len() {
             let reach = self.table.re().max(wcd);
@@ -441,7 +552,8 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                         let (sd, n) = wall_terms::wall_distance(wall, &xi, est, tol);
                         c.record(&xi, sd);
                         if sd < wcd {
-                            let into = vn.dot(&n);
+                            // Normal velocity relative to the (possibly moving) wall.
+                            let into = vn.dot(&n) - Self::wall_speed_of(speed, i);
                             if into < 0.0 {
                                 d -= n * ((1.0 + e) * into);
                             }

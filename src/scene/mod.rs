@@ -11,9 +11,9 @@ pub use schema::CaseFile;
 
 use crate::geometry::{build_wall, Wall};
 use crate::linsolve::{Method, Preconditioner, SolverParams};
-use crate::mps::{Effects, Particles, Settings};
+use crate::mps::{Effects, FreeSurface, Particles, Settings};
 use error::line_of;
-use schema::{EffectName, MethodName, PreconditionerName};
+use schema::{EffectName, MethodName, PreconditionerName, SurfaceMethodName};
 use std::path::Path;
 
 /// A parsed, validated case.
@@ -196,6 +196,31 @@ impl Scene {
         if c.fluid.regions.is_empty() {
             return Err(self.error_at("fluid.regions", "at least one fluid region is needed"));
         }
+        let fs = &c.numerics.free_surface;
+        if !(fs.count_threshold > 0.0 && fs.count_threshold <= 1.0) {
+            return Err(self.error_at(
+                "numerics.free_surface.count_threshold",
+                "must lie in (0, 1]",
+            ));
+        }
+        if !(fs.asymmetry.is_finite() && fs.asymmetry >= 0.0) {
+            return Err(self.error_at(
+                "numerics.free_surface.asymmetry",
+                "must be zero or positive",
+            ));
+        }
+        if let Some(cfl) = c.numerics.cfl {
+            if !(cfl > 0.0 && cfl <= 1.0) {
+                return Err(self.error_at("numerics.cfl", format!("must lie in (0, 1], got {cfl}")));
+            }
+        }
+        if !(corr.recompute_tolerance.is_finite() && corr.recompute_tolerance > 0.0) {
+            return Err(self.error_at(
+                "wall.correction.recompute_tolerance",
+                "must be a positive number",
+            ));
+        }
+        self.validate_schedule()?;
         if let Some(off) = &c.fluid.lattice_offset {
             if off.len() != c.dimension {
                 return Err(self.error_at("fluid.lattice_offset", "needs one entry per dimension"));
@@ -204,7 +229,58 @@ impl Scene {
         Ok(())
     }
 
-    /// The effects this scene asks for.
+    /// Scheduled parameter changes: known parameters, well-formed motions whose values stay
+    /// within the parameter's range, and the `moving_wall` effect.
+    fn validate_schedule(&self) -> Result<(), SceneError> {
+        let c = &self.case;
+        let moving = c.effects.contains(&EffectName::MovingWall);
+        if !c.schedule.is_empty() && !moving {
+            return Err(self.error_at(
+                "schedule",
+                "scheduled wall-parameter changes need the `moving_wall` effect",
+            ));
+        }
+        let params = &c.wall.params;
+        for (k, sch) in c.schedule.iter().enumerate() {
+            let key = format!("schedule[{k}].param");
+            let Some(initial) = params.get(&sch.param) else {
+                let known: Vec<&str> = params.names().collect();
+                return Err(self.error_at(
+                    &key,
+                    format!(
+                        "unknown wall parameter `{}` (known: {})",
+                        sch.param,
+                        if known.is_empty() {
+                            "none".to_string()
+                        } else {
+                            known.join(", ")
+                        }
+                    ),
+                ));
+            };
+            if let Some(m) = sch.motion.problem() {
+                return Err(self.error_at(&format!("schedule[{k}]"), m));
+            }
+            let (lo, hi) = sch.motion.value_range(initial);
+            if let Some((min, max)) = params.range(&sch.param) {
+                let below = min.is_some_and(|m| lo < m);
+                let above = max.is_some_and(|m| hi > m);
+                if below || above {
+                    return Err(self.error_at(
+                        &format!("schedule[{k}]"),
+                        format!(
+                            "`{}` would range over [{lo}, {hi}], outside its range [{}, {}]",
+                            sch.param,
+                            min.map_or("-inf".into(), |v| v.to_string()),
+                            max.map_or("inf".into(), |v| v.to_string())
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The fluid domain's bounding box: `wall.bounds` when given, else the wall's own.
     pub fn domain_bounds<const D: usize>(
         &self,
@@ -219,6 +295,7 @@ impl Scene {
         }
     }
 
+    /// The effects this scene asks for.
     pub fn effects(&self) -> Effects {
         let has = |e| self.case.effects.contains(&e);
         Effects {
@@ -226,6 +303,7 @@ impl Scene {
             viscosity: has(EffectName::Viscosity),
             collision: has(EffectName::Collision),
             compressibility: has(EffectName::Compressibility),
+            moving_wall: has(EffectName::MovingWall),
         }
     }
 
@@ -265,11 +343,21 @@ impl Scene {
             spacing: l,
             re: c.numerics.re * l,
             dt: c.numerics.dt,
+            cfl: c.numerics.cfl,
             density: c.physics.density,
             viscosity: c.physics.viscosity,
             gravity,
             sound_speed: c.numerics.sound_speed,
             surface_threshold: c.numerics.surface_threshold,
+            free_surface: match c.numerics.free_surface.method {
+                SurfaceMethodName::NumberDensity => FreeSurface::NumberDensity,
+                SurfaceMethodName::NeighborCount => FreeSurface::NeighborCount {
+                    beta_n: c.numerics.free_surface.count_threshold,
+                },
+                SurfaceMethodName::Distribution => FreeSurface::Distribution {
+                    alpha: c.numerics.free_surface.asymmetry,
+                },
+            },
             clamp_negative_pressure: c.numerics.clamp_negative_pressure,
             collision_distance: c.numerics.collision.distance,
             wall_collision_distance: c.numerics.collision.wall_distance,

@@ -2,6 +2,7 @@
 
 use crate::geometry::{Params, ShapeSpec};
 use crate::mps::{CorrectionTerms, DistanceEstimate, WallGradient, WallLaplacian, WallModelKind};
+use crate::schedule::ParamSchedule;
 use serde::{Deserialize, Serialize};
 
 /// A case file.
@@ -23,6 +24,9 @@ pub struct CaseFile {
     pub start: Start,
     #[serde(default)]
     pub output: Output,
+    /// Scheduled wall-parameter changes (needs the `moving_wall` effect).
+    #[serde(default)]
+    pub schedule: Vec<ParamSchedule>,
 }
 
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
@@ -32,6 +36,9 @@ pub enum EffectName {
     Viscosity,
     Collision,
     Compressibility,
+    /// Wall parameters change during the run (`[[schedule]]` or a controller); the wall's
+    /// normal velocity enters the collision and viscosity wall terms.
+    MovingWall,
 }
 
 /// Physical constants.
@@ -92,6 +99,56 @@ pub struct Numerics {
     pub ppe: PpeSection,
     #[serde(default)]
     pub collision: CollisionSection,
+    #[serde(default)]
+    pub free_surface: FreeSurfaceSection,
+    /// Courant number limit: when set, each step takes `min(dt, cfl l / max |v|)`.
+    #[serde(default)]
+    pub cfl: Option<f64>,
+}
+
+/// Free-surface detection: which particles get the Dirichlet condition `p = 0`.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FreeSurfaceSection {
+    /// `number_density` (`n* < beta n0`, Koshizuka & Oka 1996), `neighbor_count`
+    /// (`N < beta_N N0`, Tanaka & Masunaga 2010) or `distribution` (`n* < beta n0` and an
+    /// asymmetric neighbourhood, Khayyer et al. 2009).
+    #[serde(default = "default_surface_method")]
+    pub method: SurfaceMethodName,
+    /// `beta_N` of `neighbor_count`.
+    #[serde(default = "default_count_threshold")]
+    pub count_threshold: f64,
+    /// Asymmetry limit `alpha` of `distribution`, in `l`.
+    #[serde(default = "default_asymmetry")]
+    pub asymmetry: f64,
+}
+
+impl Default for FreeSurfaceSection {
+    fn default() -> Self {
+        Self {
+            method: default_surface_method(),
+            count_threshold: default_count_threshold(),
+            asymmetry: default_asymmetry(),
+        }
+    }
+}
+
+fn default_surface_method() -> SurfaceMethodName {
+    SurfaceMethodName::NumberDensity
+}
+fn default_count_threshold() -> f64 {
+    0.85
+}
+fn default_asymmetry() -> f64 {
+    0.2
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum SurfaceMethodName {
+    NumberDensity,
+    NeighborCount,
+    Distribution,
 }
 
 fn default_sound_speed() -> f64 {
@@ -270,6 +327,14 @@ pub struct CorrectionSection {
     /// Width (in `l`) of the window along the wall over which `Z` is averaged.
     #[serde(default = "default_smoothing")]
     pub smoothing: f64,
+    /// When the wall changes, grid nodes whose wall distance moved by more than this (in
+    /// `l`) since their value was computed are recomputed, with their neighbourhood.
+    #[serde(default = "default_recompute_tolerance")]
+    pub recompute_tolerance: f64,
+}
+
+fn default_recompute_tolerance() -> f64 {
+    0.1
 }
 
 fn default_smoothing() -> f64 {
@@ -288,6 +353,7 @@ impl Default for CorrectionSection {
             seed: default_seed(),
             calibrate: true,
             smoothing: default_smoothing(),
+            recompute_tolerance: default_recompute_tolerance(),
         }
     }
 }
