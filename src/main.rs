@@ -120,14 +120,15 @@ fn main() -> ExitCode {
                 Err(code) => return code,
             };
             if !quiet {
-                let effects: Vec<String> = scene
+                let effects = scene.effects().names();
+                let scheduled: Vec<&str> = scene
                     .case
-                    .effects
+                    .schedule
                     .iter()
-                    .map(|e| format!("{e:?}").to_lowercase())
+                    .map(|s| s.param.as_str())
                     .collect();
                 eprintln!(
-                    "imps: case `{}` ({}D), wall model `{}`, effects: {}",
+                    "imps: case `{}` ({}D), wall model `{}`, effects: {}, free surface: {}{}",
                     scene.name,
                     scene.case.dimension,
                     scene.case.wall.model.name(),
@@ -135,6 +136,15 @@ fn main() -> ExitCode {
                         "none".into()
                     } else {
                         effects.join(", ")
+                    },
+                    serde_json::to_value(scene.case.numerics.free_surface.method)
+                        .ok()
+                        .and_then(|v| v.as_str().map(str::to_string))
+                        .unwrap_or_default(),
+                    if scheduled.is_empty() {
+                        String::new()
+                    } else {
+                        format!(", scheduled parameters: {}", scheduled.join(", "))
                     }
                 );
             }

@@ -104,7 +104,17 @@ fn every_case_passes_check() {
 
 /// A malformed case gets one line naming the file, line and key, and exit status 2.
 fn expect_error(name: &str, from: &str, to: &str, needle: &str) {
-    let base = std::fs::read_to_string("cases/hydrostatic_circle_tight.toml").unwrap();
+    expect_error_in(
+        "cases/hydrostatic_circle_tight.toml",
+        name,
+        from,
+        to,
+        needle,
+    );
+}
+
+fn expect_error_in(case: &str, name: &str, from: &str, to: &str, needle: &str) {
+    let base = std::fs::read_to_string(case).unwrap();
     assert!(
         base.contains(from),
         "{name}: test setup, `{from}` not in the base case"
@@ -174,6 +184,42 @@ fn malformed_case_files_get_clear_errors() {
         "model = \"corrected\"",
         "model = \"curved\"",
         "curved",
+    );
+}
+
+#[test]
+fn malformed_schedules_get_clear_errors() {
+    let case = "cases/piston_tank.toml";
+    let e = |name, from, to, needle| expect_error_in(case, name, from, to, needle);
+    e(
+        "schedule_unknown_param",
+        "param = \"piston\"",
+        "param = \"pistn\"",
+        "pistn",
+    );
+    e(
+        "schedule_without_effect",
+        ", \"moving_wall\"]",
+        "]",
+        "moving_wall",
+    );
+    e(
+        "schedule_out_of_range",
+        "to = 0.08",
+        "to = 0.5",
+        "outside its range",
+    );
+    e(
+        "schedule_backwards_ramp",
+        "end = 2.6",
+        "end = 0.1",
+        "must exceed",
+    );
+    e(
+        "schedule_unknown_motion",
+        "type = \"ramp\"",
+        "type = \"jump\"",
+        "jump",
     );
 }
 

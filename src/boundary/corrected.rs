@@ -183,7 +183,9 @@ impl<const D: usize> CorrectionGrid<D> {
                 if !(s.abs() < reach || old.abs() < reach) {
                     return false;
                 }
-                !((s - old).abs() <= tolerance)
+                // A NaN distance counts as changed.
+                (s - old).abs().partial_cmp(&tolerance) != Some(std::cmp::Ordering::Less)
+                    && (s - old).abs() != tolerance
             })
             .collect()
     }

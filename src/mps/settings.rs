@@ -109,9 +109,6 @@ impl Effects {
 pub enum FreeSurface {
     /// `n*_i < beta n0` (Koshizuka & Oka 1996; the paper's, `beta = 0.97`).
     NumberDensity,
-    /// Fewer neighbours than `beta_n N0`, `N0` the lattice's count within `re`
-    /// (Tanaka & Masunaga 2010, `beta_n = 0.85`).
-    NeighborCount { beta_n: f64 },
     /// `n*_i < beta n0` and an asymmetric neighbourhood,
     /// `|(1/n0) sum_j (x_j - x_i) w_ij + wall part| > alpha l` (Khayyer, Gotoh & Shao 2009
     /// auxiliary condition; `alpha = 0.2`): interior particles that lost a neighbour keep
@@ -123,7 +120,6 @@ impl FreeSurface {
     pub fn name(&self) -> &'static str {
         match self {
             Self::NumberDensity => "number_density",
-            Self::NeighborCount { .. } => "neighbor_count",
             Self::Distribution { .. } => "distribution",
         }
     }

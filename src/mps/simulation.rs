@@ -107,8 +107,6 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     /// Per particle: the wall's normal velocity `u_w . n` during the next step (empty while
     /// the wall is at rest), from [`Simulation::move_wall`].
     wall_speed: Vec<f64>,
-    /// Neighbours within `re` of a lattice particle, `N0` (neighbour-count surface test).
-    lattice_count: f64,
     /// The largest time step (`settings.dt` is the current one when a CFL limit is set).
     dt_max: f64,
     step: usize,
@@ -136,16 +134,9 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             WallModelKind::Corrected => correction,
         };
         let n = particles.len();
-        let mut lattice_count = 0.0;
-        crate::kernel::for_each_lattice_offset::<D>(l, settings.re, |e| {
-            if weight(e.norm(), settings.re) > 0.0 {
-                lattice_count += 1.0;
-            }
-        });
         let dt_max = settings.dt;
         let mut sim = Self {
             wall_speed: Vec::new(),
-            lattice_count,
             dt_max,
             skin: 0.4 * l,
             settings,
@@ -353,7 +344,6 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let n0 = self.constants.n0;
         let beta_n0 = self.settings.surface_threshold * n0;
         let method = self.settings.free_surface;
-        let n_count = self.lattice_count;
         let p = &mut self.particles;
         let pos = &p.position;
         let pairs = &mut self.pairs;
@@ -375,12 +365,6 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                     *n = sum;
                     *s = match method {
                         FreeSurface::NumberDensity => sum < beta_n0,
-                        FreeSurface::NeighborCount { beta_n } => {
-                            // Wall part: the lattice's count in proportion to the wall's
-                            // share of the number density.
-                            let fluid = wj.iter().filter(|&&w| w > 0.0).count() as f64;
-                            fluid + n_count * ws[i].values.density / n0 < beta_n * n_count
-                        }
                         FreeSurface::Distribution { alpha } => {
                             sum < beta_n0 && {
                                 let xi = pos[i];

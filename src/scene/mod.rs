@@ -197,12 +197,6 @@ impl Scene {
             return Err(self.error_at("fluid.regions", "at least one fluid region is needed"));
         }
         let fs = &c.numerics.free_surface;
-        if !(fs.count_threshold > 0.0 && fs.count_threshold <= 1.0) {
-            return Err(self.error_at(
-                "numerics.free_surface.count_threshold",
-                "must lie in (0, 1]",
-            ));
-        }
         if !(fs.asymmetry.is_finite() && fs.asymmetry >= 0.0) {
             return Err(self.error_at(
                 "numerics.free_surface.asymmetry",
@@ -351,9 +345,6 @@ impl Scene {
             surface_threshold: c.numerics.surface_threshold,
             free_surface: match c.numerics.free_surface.method {
                 SurfaceMethodName::NumberDensity => FreeSurface::NumberDensity,
-                SurfaceMethodName::NeighborCount => FreeSurface::NeighborCount {
-                    beta_n: c.numerics.free_surface.count_threshold,
-                },
                 SurfaceMethodName::Distribution => FreeSurface::Distribution {
                     alpha: c.numerics.free_surface.asymmetry,
                 },

@@ -110,14 +110,10 @@ pub struct Numerics {
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct FreeSurfaceSection {
-    /// `number_density` (`n* < beta n0`, Koshizuka & Oka 1996), `neighbor_count`
-    /// (`N < beta_N N0`, Tanaka & Masunaga 2010) or `distribution` (`n* < beta n0` and an
-    /// asymmetric neighbourhood, Khayyer et al. 2009).
+    /// `number_density` (`n* < beta n0`, Koshizuka & Oka 1996) or `distribution`
+    /// (`n* < beta n0` and an asymmetric neighbourhood, Khayyer et al. 2009).
     #[serde(default = "default_surface_method")]
     pub method: SurfaceMethodName,
-    /// `beta_N` of `neighbor_count`.
-    #[serde(default = "default_count_threshold")]
-    pub count_threshold: f64,
     /// Asymmetry limit `alpha` of `distribution`, in `l`.
     #[serde(default = "default_asymmetry")]
     pub asymmetry: f64,
@@ -127,7 +123,6 @@ impl Default for FreeSurfaceSection {
     fn default() -> Self {
         Self {
             method: default_surface_method(),
-            count_threshold: default_count_threshold(),
             asymmetry: default_asymmetry(),
         }
     }
@@ -135,9 +130,6 @@ impl Default for FreeSurfaceSection {
 
 fn default_surface_method() -> SurfaceMethodName {
     SurfaceMethodName::NumberDensity
-}
-fn default_count_threshold() -> f64 {
-    0.85
 }
 fn default_asymmetry() -> f64 {
     0.2
@@ -147,7 +139,6 @@ fn default_asymmetry() -> f64 {
 #[serde(rename_all = "snake_case")]
 pub enum SurfaceMethodName {
     NumberDensity,
-    NeighborCount,
     Distribution,
 }
 
