@@ -184,8 +184,8 @@ impl<const D: usize> CorrectionGrid<D> {
                     return false;
                 }
                 // A NaN distance counts as changed.
-                (s - old).abs().partial_cmp(&tolerance) != Some(std::cmp::Ordering::Less)
-                    && (s - old).abs() != tolerance
+                let diff = (s - old).abs();
+                diff.is_nan() || diff > tolerance
             })
             .collect()
     }
