@@ -50,7 +50,9 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
-    /// Run a 2D case with both wall models and draw the paper's Figures 1-3.
+    /// Draw a 2D case's figures: for a hydrostatic case the paper's Figures 1-3 with both
+    /// wall models; for a case with a `[[schedule]]` the moving wall's snapshots (pressure
+    /// and `C_m`) and the timeline of its parameters and `C_m` recomputes.
     Figures {
         case: PathBuf,
         #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
@@ -188,11 +190,17 @@ fn main() -> ExitCode {
                 Ok(s) => s,
                 Err(code) => return code,
             };
-            print_json(imps::figures::hydrostatic_figures(
-                &scene,
-                &out,
-                average_last,
-            ))
+            if scene.case.schedule.is_empty() {
+                print_json(imps::figures::hydrostatic_figures(
+                    &scene,
+                    &out,
+                    average_last,
+                ))
+            } else {
+                print_json(imps::figures::moving_wall::moving_wall_figures(
+                    &scene, &out,
+                ))
+            }
         }
         Command::Hydrostatic {
             case,

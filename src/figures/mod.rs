@@ -2,6 +2,8 @@
 //! the dummy particles before and after relaxation, particles coloured by pressure, and
 //! near-wall pressure against depth with the analytic line, both wall models side by side.
 
+pub mod moving_wall;
+
 use crate::analysis::{hydrostatic_report, HydrostaticReport};
 use crate::boundary::dummy::{place_dummies_staged, spacing_stats};
 use crate::geometry::{ImplicitField, Vector, Wall};
@@ -15,7 +17,7 @@ use std::path::Path;
 type DrawResult<T> = Result<T, Box<dyn std::error::Error>>;
 
 fn register_font() {
-    static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+    static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
 }
 
