@@ -284,3 +284,56 @@ fn viscosity_phase_runs_only_when_asked_for() {
         .iter()
         .any(|e| e == "viscosity"));
 }
+
+/// Collision and wall motion are phases of their own: off, they leave no trace in the
+/// summary (no time, no counters).
+#[test]
+fn collision_and_wall_motion_cost_nothing_when_off() {
+    let dir = tmp("no_collision");
+    let o = imps(&[
+        "run",
+        "cases/hydrostatic_circle_tight.toml",
+        "--steps",
+        "20",
+        "-q",
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        "effects=[\"gravity\", \"compressibility\"]",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = read_json(&dir.join("summary.json"));
+    assert!(s["seconds_per_phase"].get("collision").is_none());
+    assert!(s.get("wall_updates").is_none());
+    let dir = tmp("moving");
+    let o = imps(&[
+        "run",
+        "cases/piston_tank.toml",
+        "--steps",
+        "20",
+        "-q",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = read_json(&dir.join("summary.json"));
+    assert!(s["seconds_per_phase"]["collision"].as_f64().unwrap() > 0.0);
+    assert!(s["wall_updates"]["updates"].as_u64().is_some());
+}
+
+/// Every case runs (a few steps) with `imps run`.
+#[test]
+fn every_case_runs() {
+    for entry in std::fs::read_dir("cases").unwrap() {
+        let p = entry.unwrap().path();
+        if p.extension().is_some_and(|e| e == "toml") {
+            let o = imps(&["run", p.to_str().unwrap(), "--steps", "3", "-q"]);
+            assert!(
+                o.status.success(),
+                "{}: {}",
+                p.display(),
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+    }
+}
