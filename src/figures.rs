@@ -14,7 +14,7 @@ use std::path::Path;
 
 type DrawResult<T> = Result<T, Box<dyn std::error::Error>>;
 
-fn register_font() {
+pub(crate) fn register_font() {
     static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
 }

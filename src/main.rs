@@ -74,6 +74,18 @@ enum Command {
         #[arg(long, value_name = "K", default_value_t = 100)]
         average_last: usize,
     },
+    /// Run a dam-break case and compare its surge front with the experiments (JSON):
+    /// writes `front.csv` (`t,T,front,Z_over_L`), `report.json` and `front.png` into DIR.
+    DamBreak {
+        case: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
+        set: Vec<(String, String)>,
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
+        /// Output directory (also gets `final.csv`, `summary.json`, `case.toml`).
+        #[arg(long, value_name = "DIR", default_value = "out/dam_break")]
+        out: PathBuf,
+    },
     /// Validate a case file without running it.
     Check {
         case: PathBuf,
@@ -201,6 +213,33 @@ fn main() -> ExitCode {
                 progress: true,
             };
             print_json(imps::analysis::run_hydrostatic(&scene, &opts))
+        }
+        Command::DamBreak {
+            case,
+            set,
+            steps,
+            out,
+        } => {
+            let scene = match load(&case, &set) {
+                Ok(s) => s,
+                Err(code) => return code,
+            };
+            let opts = RunOptions {
+                steps: steps.map(|s| s as usize),
+                average_last: 0,
+                out: Some(out.clone()),
+                progress: true,
+            };
+            let datasets = imps::analysis::dam_break::reference_datasets();
+            print_json(
+                imps::analysis::dam_break::run_dam_break(&scene, &opts, &datasets)
+                    .map_err(|e| e.to_string())
+                    .and_then(|run| {
+                        imps::analysis::dam_break::write_outputs(&run, &datasets, &out)
+                            .map_err(|e| e.to_string())?;
+                        Ok(run.report)
+                    }),
+            )
         }
         Command::Check { case, set } => {
             let scene = match load(&case, &set) {
