@@ -85,6 +85,10 @@ enum Command {
         /// Output directory (also gets `final.csv`, `summary.json`, `case.toml`).
         #[arg(long, value_name = "DIR", default_value = "out/dam_break")]
         out: PathBuf,
+        /// Directory of the reference CSV files (default: `data/dambreak/` of the source
+        /// tree imps was built from).
+        #[arg(long, value_name = "DIR")]
+        data: Option<PathBuf>,
     },
     /// Validate a case file without running it.
     Check {
@@ -219,10 +223,19 @@ fn main() -> ExitCode {
             set,
             steps,
             out,
+            data,
         } => {
             let scene = match load(&case, &set) {
                 Ok(s) => s,
                 Err(code) => return code,
+            };
+            let data = data.unwrap_or_else(imps::analysis::dam_break::default_data_dir);
+            let datasets = match imps::analysis::dam_break::load_datasets(&data) {
+                Ok(d) => d,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
             };
             let opts = RunOptions {
                 steps: steps.map(|s| s as usize),
@@ -230,7 +243,6 @@ fn main() -> ExitCode {
                 out: Some(out.clone()),
                 progress: true,
             };
-            let datasets = imps::analysis::dam_break::reference_datasets();
             print_json(
                 imps::analysis::dam_break::run_dam_break(&scene, &opts, &datasets)
                     .map_err(|e| e.to_string())

@@ -18,7 +18,7 @@
 //! time shift the RMS error drops from about 0.3 to 0.04-0.1 of L.
 
 use imps::analysis::dam_break::{
-    compare, front_position, interpolate, load_datasets, reference_datasets, run_dam_break,
+    compare, default_data_dir, front_position, interpolate, load_datasets, run_dam_break,
     DamBreakRun, DataKind, Dataset, FrontSample, FrontSettings,
 };
 use imps::geometry::Vector;
@@ -236,22 +236,18 @@ fn comparison_of_a_shifted_curve() {
     assert!((c.lead_t - 0.2).abs() < 1e-9 && c.rms_after_shift < 1e-9);
 }
 
-/// The data compiled into the binary are the repository's files.
+/// The library's default data directory is the repository's, and every file parses.
 #[test]
-fn embedded_data_are_the_repository_files() {
+fn data_files_load_from_the_repository() {
+    assert_eq!(default_data_dir(), data_dir());
     let files = datasets();
-    let embedded = reference_datasets();
-    assert_eq!(files.len(), embedded.len());
-    for (a, b) in files.iter().zip(&embedded) {
-        assert_eq!(a.name, b.name);
-        assert_eq!(a.points, b.points);
-    }
-    let mm = files
-        .iter()
-        .find(|d| d.name == "martin_moyce_1952_225")
-        .unwrap();
-    assert_eq!(mm.points.len(), 14);
+    assert_eq!(files.len(), 5);
+    let rows: Vec<usize> = files.iter().map(|d| d.points.len()).collect();
+    assert_eq!(rows, [14, 6, 9, 70, 67]);
+    let mm = &files[0];
+    assert_eq!(mm.name, "martin_moyce_1952_225");
     assert_eq!(mm.points[0], [0.4102792213051577, 1.108973906772953]);
+    assert!(load_datasets(Path::new("no/such/dir")).is_err());
 }
 
 /// `imps dam-break` writes `front.csv`, `report.json` and `front.png` and prints the
@@ -287,4 +283,23 @@ fn cli_dam_break_writes_its_files() {
     assert_eq!(report["summary"]["steps"], 20);
     let png = std::fs::read(out.join("front.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"));
+}
+
+/// A missing data directory is an error before anything runs (exit status 2).
+#[test]
+fn cli_dam_break_rejects_a_missing_data_dir() {
+    let o = Command::new(env!("CARGO_BIN_EXE_imps"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "dam-break",
+            "cases/dam_break_2d.toml",
+            "--steps",
+            "1",
+            "--data",
+            "no/such/dir",
+        ])
+        .output()
+        .expect("imps runs");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("martin_moyce_1952_225.csv"));
 }

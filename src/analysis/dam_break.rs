@@ -12,6 +12,9 @@
 //! `neighbour_radius`: a particle splashed ahead of the surge, alone or in a pair, does not
 //! count. It is recorded by a [`FrontTracker`], a [`Sink`] fed every output frame of the
 //! ordinary run loop ([`crate::run::run_simulation`]).
+//!
+//! The reference curves are read from CSV files ([`load_datasets`], by default from
+//! [`default_data_dir`]).
 
 use crate::geometry::Vector;
 use crate::io::csv::FinalCsv;
@@ -267,38 +270,10 @@ pub const DATASETS: [(&str, &str, DataKind); 5] = [
     ),
 ];
 
-macro_rules! data_file {
-    ($name:literal) => {
-        include_str!(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/data/dambreak/",
-            $name,
-            ".csv"
-        ))
-    };
-}
-
-/// The text of a reference file, compiled in from `data/dambreak/`.
-fn embedded(name: &str) -> Option<&'static str> {
-    Some(match name {
-        "martin_moyce_1952_225" => data_file!("martin_moyce_1952_225"),
-        "martin_moyce_1952_1125" => data_file!("martin_moyce_1952_1125"),
-        "koshizuka_etal_1995" => data_file!("koshizuka_etal_1995"),
-        "koshizuka_oka_1996" => data_file!("koshizuka_oka_1996"),
-        "hirt_nichols_1981" => data_file!("hirt_nichols_1981"),
-        _ => return None,
-    })
-}
-
-/// The reference curves of [`DATASETS`], compiled into the binary from `data/dambreak/`.
-pub fn reference_datasets() -> Vec<Dataset> {
-    DATASETS
-        .iter()
-        .map(|(name, label, kind)| {
-            let text = embedded(name).expect("every dataset is embedded");
-            Dataset::parse(name, label, *kind, text).expect("embedded data parses")
-        })
-        .collect()
+/// `data/dambreak/` of the source tree this crate was built from. The data are read at run
+/// time, not compiled in: they are under GPL-3.0-or-later (see its README), the crate is not.
+pub fn default_data_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/dambreak")
 }
 
 /// The reference curves of [`DATASETS`] read from the CSV files in `dir`.
