@@ -18,8 +18,8 @@
 //! most even arrangement at the density fixed by the count.
 //!
 //! * Surface ([`relax_surface`]): the displacement's normal component is removed, the moved
-//!   sample is projected back onto `f = 0`, and neighbours with opposite normals (the other
-//!   side of a thin wall) are ignored. A move that fails to project or leaves the region is
+//!   sample is projected back onto `f = 0`, and neighbours on the other side of a thin wall
+//!   (opposite normals and behind the sample's tangent plane) are ignored. A move that fails to project or leaves the region is
 //!   rejected (the sample stays).
 //! * Volume ([`relax_volume`]): the surface samples are fixed repellers. A sample that
 //!   crosses to `f >= 0` is reflected through the wall's tangent plane (`x - 2 d n`); one that
@@ -90,6 +90,18 @@ fn repulsion<const D: usize>(
     acc
 }
 
+/// Whether a surface neighbour at offset `e` with normal `nj` repels a sample with normal
+/// `ni`: not when it is on the other side of a thin wall, i.e. the normals are opposite
+/// *and* the neighbour lies behind the sample's tangent plane (`e . ni < 0`). At a sharp
+/// corner that is concave seen from the fluid (the apex of a V, a box's inner corner) the
+/// normals differ by 90 degrees or more but the neighbour on the other face lies in front
+/// of the tangent plane: it must repel, else the samples of both faces slide into the
+/// corner unopposed and pile up on its apex (the projection of a sample pushed past the
+/// apex lands on the apex itself).
+fn same_side<const D: usize>(ni: &Vector<D>, nj: &Vector<D>, e: &Vector<D>) -> bool {
+    nj.dot(ni) > 0.0 || e.dot(ni) >= 0.0
+}
+
 fn capped<const D: usize>(mut dx: Vector<D>, cap: f64) -> Vector<D> {
     let n = dx.norm();
     if n > cap {
@@ -124,7 +136,7 @@ pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
                 let x = pts[i];
                 let n = normals[i];
                 let mut dx = repulsion(i, &x, &pts, &grid, &repellers, Some(&ghost_grid), h, |j| {
-                    normals[j].dot(&n) > 0.0
+                    same_side(&n, &normals[j], &(pts[j] - x))
                 }) * (params.strength * spacing);
                 dx -= n * n.dot(&dx);
                 let dx = capped(dx, cap);

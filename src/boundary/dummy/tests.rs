@@ -315,3 +315,48 @@ fn region_limits_the_dummies() {
     let half = std::f64::consts::PI * 0.4 / l;
     assert!((d.surface.len() as f64 / half - 1.0).abs() < 0.02);
 }
+
+/// A V-shaped wall (fluid above, apex at the origin) of opening `2 half_angle`: the
+/// minimum of the two half-planes' signed distances.
+fn vee(half_angle: f64) -> impl Fn(&Vector<2>) -> (f64, Vector<2>) + Sync {
+    let (s, c) = half_angle.sin_cos();
+    let right = Vector::<2>::new(-c, s);
+    let left = Vector::<2>::new(c, s);
+    move |x: &Vector<2>| {
+        let (a, b) = (x.dot(&right), x.dot(&left));
+        if a <= b {
+            (a, right)
+        } else {
+            (b, left)
+        }
+    }
+}
+
+#[test]
+fn surface_relaxation_does_not_pile_samples_into_a_sharp_corner() {
+    // Before the thin-wall test also asked for the neighbour to lie behind the tangent
+    // plane, the samples of the two faces of a 90- or 60-degree V ignored each other
+    // (normals at 90 degrees or more) and slid into the apex: after 3000 iterations the
+    // first 2 l of one face held 8 samples, several on the apex itself.
+    let l = 0.01;
+    let t = 1.5 * RE * l;
+    let region = Aabb::new(Vector::<2>::new(-0.12, -0.08), Vector::<2>::new(0.12, 0.12));
+    let mut s = DummySettings::new(l, t);
+    s.surface_iterations = 3000;
+    s.volume_iterations = 10;
+    for half_angle in [std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_6] {
+        let wall = vee(half_angle);
+        let st = place_dummies_staged(&wall, &region, &s);
+        let near_apex = |pts: &[Vector<2>]| pts.iter().filter(|p| p.norm() < 1.5 * l).count();
+        let raw = near_apex(&st.surface_raw);
+        let relaxed = near_apex(&st.surface_relaxed);
+        let sp = spacing_stats(&st.surface_relaxed, l);
+        eprintln!(
+            "half angle {half_angle:.3}: samples within 1.5 l of the apex raw {raw}, relaxed {relaxed}; relaxed min spacing {:.3} l",
+            sp.min / l
+        );
+        // 3 l of wall within 1.5 l of the apex: about 3 samples at spacing l.
+        assert!(relaxed <= 4, "{relaxed} samples within 1.5 l of the apex");
+        assert!(sp.min > 0.6 * l, "min spacing {} l", sp.min / l);
+    }
+}
