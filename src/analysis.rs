@@ -35,6 +35,70 @@ pub struct HydrostaticReport {
     /// `1.5 l` to the wall (1 for the flat model).
     pub correction_mean: f64,
     pub correction_std: f64,
+    /// The wall's lowest point, estimated as the lowest foot `x - d n` of the near-wall
+    /// particles (the apex of a V-shaped tank, the bottom of a circle).
+    pub bottom_point: Vec<f64>,
+    /// Near-wall particles (as in `near_wall`) within `2 re` of `bottom_point`, and the
+    /// RMS error and bias of their averaged pressure (fraction of `rho g H`).
+    pub bottom_count: usize,
+    pub rms_bottom: f64,
+    pub bias_bottom: f64,
+    /// Mean correction `C_i` over them (1 for the flat model).
+    pub correction_bottom: f64,
+}
+
+/// Pressure figures of the near-wall particles within `radius` of a point (a corner).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PointFigures {
+    pub count: usize,
+    /// RMS error and bias of the averaged pressure against `rho g (y_s - y)`, fraction of
+    /// `rho g H` (`H`, `y_s` of the report).
+    pub rms: f64,
+    pub bias: f64,
+    /// Mean correction `C_i` over them (1 for the flat model).
+    pub correction_mean: f64,
+}
+
+/// [`PointFigures`] of the particles `near` (indices from [`hydrostatic_report`]) within
+/// `radius` of `point`.
+pub fn point_figures<const D: usize, F: ImplicitField<D>>(
+    sim: &Simulation<D, F>,
+    p_avg: Option<&[f64]>,
+    report: &HydrostaticReport,
+    near: &[usize],
+    point: &crate::geometry::Vector<D>,
+    radius: f64,
+) -> PointFigures {
+    let s = sim.settings();
+    let g = s.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let parts = sim.particles();
+    let p = p_avg.unwrap_or(&parts.pressure);
+    let set: Vec<usize> = near
+        .iter()
+        .copied()
+        .filter(|&i| (parts.position[i] - point).norm() < radius)
+        .collect();
+    if set.is_empty() {
+        return PointFigures::default();
+    }
+    let scale = s.density * g * report.depth;
+    let err: Vec<f64> = set
+        .iter()
+        .map(|&i| {
+            (p[i] - s.density * g * (report.surface_height - parts.position[i][D - 1])) / scale
+        })
+        .collect();
+    let k = set.len() as f64;
+    PointFigures {
+        count: set.len(),
+        rms: (err.iter().map(|e| e * e).sum::<f64>() / k).sqrt(),
+        bias: err.iter().sum::<f64>() / k,
+        correction_mean: set
+            .iter()
+            .map(|&i| sim.wall_samples()[i].correction)
+            .sum::<f64>()
+            / k,
+    }
 }
 
 /// Indices of near-wall particles and the report for a simulation at rest, using the
@@ -111,7 +175,12 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
     let c_std = (first.iter().map(|c| (c - c_mean).powi(2)).sum::<f64>()
         / first.len().max(1) as f64)
         .sqrt();
-    let report = HydrostaticReport {
+    let samples = sim.wall_samples();
+    let bottom = near
+        .iter()
+        .map(|&i| parts.position[i] - samples[i].normal * samples[i].distance)
+        .min_by(|a, b| a[up].total_cmp(&b[up]));
+    let mut report = HydrostaticReport {
         correction_mean: c_mean,
         correction_std: c_std,
         surface_height: ys,
@@ -132,7 +201,16 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
         } else {
             nns.iter().sum::<f64>() / nns.len() as f64 / l
         },
+        ..HydrostaticReport::default()
     };
+    if let Some(b) = bottom {
+        let f = point_figures(sim, p_avg, &report, &near, &b, 2.0 * re);
+        report.bottom_point = b.iter().copied().collect();
+        report.bottom_count = f.count;
+        report.rms_bottom = f.rms;
+        report.bias_bottom = f.bias;
+        report.correction_bottom = f.correction_mean;
+    }
     (report, near)
 }
 

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Near-wall hydrostatic error of both wall models over several initial lattices (the
 # result of one run is sensitive to small perturbations: compare spreads, not single runs).
-# Usage: tools/model_spread.sh CASE [--set KEY=VALUE]...
+# Usage: tools/model_spread.sh CASE [--set KEY=VALUE]... [--average-last K]
+# Columns: model, lattice offset, near-wall RMS (averaged, instantaneous), bias, close
+# pairs, RMS within 2 re of the wall's lowest point, mean C there (fractions of rho g H).
 set -euo pipefail
 case_file=$1; shift
 bin=${IMPS:-target/release/imps}
@@ -10,6 +12,6 @@ for model in flat corrected; do
     dim=$(grep -E '^dimension' "$case_file" | grep -oE '[23]')
     [ "$dim" = 3 ] && off="$off, 0.5"
     "$bin" hydrostatic "$case_file" --set wall.model=$model --set "fluid.lattice_offset=[$off]" "$@" 2>/dev/null |
-      python3 -c "import json,sys; r=json.load(sys.stdin); x=r['hydrostatic']; print('$model', '[$off]', '%.4f %.4f %.4f %d' % (x['rms_averaged'], x['rms_instantaneous'], x['bias_averaged'], x['close_count']))"
+      python3 -c "import json,sys; r=json.load(sys.stdin); x=r['hydrostatic']; print('$model', '[$off]', '%.4f %.4f %.4f %d %.4f %.3f' % (x['rms_averaged'], x['rms_instantaneous'], x['bias_averaged'], x['close_count'], x['rms_bottom'], x['correction_bottom']))"
   done
 done
