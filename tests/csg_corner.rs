@@ -1,0 +1,203 @@
+//! The CSG sharp-corner case of issue 3, `cases/wedge_tank.toml`: a 90-degree V (two
+//! half-spaces) limited by two vertical half-spaces, filled to a depth of 0.25 m, against
+//! its reference `rho g (y_s - y)`. Both wall models must settle and follow the analytic
+//! line near the wall and near the apex; the corrected model's `C` must see the second
+//! wall inside the concave corner (`C > 1`), close to a lattice reference. Run in release
+//! mode (`cargo test --release --test csg_corner`; two runs of the full case, about 15 s
+//! each on one core).
+//!
+//! Measured over four initial lattices (`tools/model_spread.sh cases/wedge_tank.toml
+//! --average-last 150`, fractions of `rho g H`; see docs/method.md):
+//!
+//! | model | near-wall RMS | within 2 re of the apex | mean C there |
+//! |---|---|---|---|
+//! | flat | 2.29 (2.11-2.54) | 2.62 (2.53-2.67) | 1 |
+//! | corrected | 2.97 (2.83-3.10) | 3.88 (3.31-4.22) | 1.11 (1.105-1.113) |
+//!
+//! The corrected model is *not* better here (worse on every lattice), so no ranking is
+//! asserted; the bounds below leave about 0.4 points over the worst lattice. Dropping the
+//! mirrored gradient wall term (`wall.gradient = "push"`) raises the near-wall RMS to
+//! 13.7% and the apex's to 16%; the mirrored Laplacian term is within noise on this tank
+//! (`wall.laplacian = "none"`: 2.2% flat, 3.0% corrected), so these bounds do not see it.
+
+use imps::analysis::{hydrostatic_report, HydrostaticReport};
+use imps::boundary::FlatWallTable;
+use imps::geometry::{ImplicitField, Vector};
+use imps::kernel::weight;
+use imps::run::{build_simulation, run_dim, RunOptions};
+use imps::scene::Scene;
+use std::f64::consts::FRAC_1_SQRT_2;
+use std::path::Path;
+
+const CASE: &str = "cases/wedge_tank.toml";
+const L: f64 = 0.01;
+const RE: f64 = 3.1 * L;
+
+fn scene(model: &str) -> Scene {
+    Scene::load(
+        Path::new(CASE),
+        &[("wall.model".to_string(), model.to_string())],
+    )
+    .expect("case loads")
+}
+
+struct Outcome {
+    report: HydrostaticReport,
+    escaped: usize,
+    non_finite: usize,
+    median_speed: f64,
+}
+
+fn run(model: &str) -> Outcome {
+    let opts = RunOptions {
+        average_last: 150,
+        ..RunOptions::default()
+    };
+    let res = run_dim::<2>(&scene(model), &opts).expect("run completes");
+    let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
+    eprintln!(
+        "wedge {model}: near-wall RMS {:.2}% ({}), apex RMS {:.2}% ({}) at {:?}, C there {:.3}, median speed {:.4} m/s",
+        100.0 * report.rms_averaged,
+        report.near_wall,
+        100.0 * report.rms_bottom,
+        report.bottom_count,
+        report.bottom_point,
+        report.correction_bottom,
+        res.summary.median_speed
+    );
+    Outcome {
+        report,
+        escaped: res.summary.escaped,
+        non_finite: res.summary.non_finite,
+        median_speed: res.summary.median_speed,
+    }
+}
+
+#[test]
+fn wedge_tank_both_models_settle_and_follow_the_analytic_line() {
+    for model in ["flat", "corrected"] {
+        let o = run(model);
+        let r = &o.report;
+        assert_eq!(o.escaped, 0, "{model}: particles left the tank");
+        assert_eq!(o.non_finite, 0, "{model}: non-finite fields");
+        // At rest relative to sqrt(2 g H) = 2.2 m/s: measured median speeds 0.028 (flat)
+        // and 0.042 m/s (corrected), the residual jitter; a collapse or a flow is far above.
+        let v_ref = (2.0 * 9.81 * r.depth).sqrt();
+        assert!(
+            o.median_speed < 0.025 * v_ref,
+            "{model}: not at rest, median speed {} m/s",
+            o.median_speed
+        );
+        assert!(
+            (r.depth - 0.24).abs() < 0.02,
+            "{model}: depth {} m",
+            r.depth
+        );
+        assert!(r.near_wall > 100, "{model}: {} near-wall", r.near_wall);
+        assert!(
+            r.rms_averaged < 0.035,
+            "{model}: near-wall RMS {:.2}% of rho g H",
+            100.0 * r.rms_averaged
+        );
+        // The lowest wall point found by the report is the apex (within about l).
+        let b = &r.bottom_point;
+        assert!(
+            b.len() == 2 && b[0].hypot(b[1]) < 1.5 * L,
+            "{model}: bottom point {b:?}"
+        );
+        assert!(r.bottom_count >= 15, "{model}: {} at the apex", r.bottom_count);
+        assert!(
+            r.rms_bottom < 0.05,
+            "{model}: RMS within 2 re of the apex {:.2}%",
+            100.0 * r.rms_bottom
+        );
+        if model == "corrected" {
+            // Inside the concave corner the wall is closer than the nearest plane alone
+            // says: C > 1 (measured 1.105-1.117 on average over the apex particles).
+            assert!(
+                r.correction_bottom > 1.05,
+                "C at the apex {}",
+                r.correction_bottom
+            );
+        } else {
+            assert_eq!(r.correction_bottom, 1.0);
+        }
+    }
+}
+
+/// Wall density of a 90-degree corner at the origin on a lattice reference: a square
+/// lattice of spacing `l` aligned with both walls, with rows on the walls through the apex,
+/// filling the solid (`i <= 0` or `j <= 0` in the walls' frame). Far from the apex it is
+/// the flat table's lattice.
+fn corner_lattice_density(x: &Vector<2>) -> f64 {
+    let t1 = Vector::<2>::new(FRAC_1_SQRT_2, FRAC_1_SQRT_2);
+    let t2 = Vector::<2>::new(-FRAC_1_SQRT_2, FRAC_1_SQRT_2);
+    let k = (RE / L).ceil() as i64 + 1;
+    let (u, v) = (x.dot(&t1) / L, x.dot(&t2) / L);
+    let mut sum = 0.0;
+    for i in (u.floor() as i64 - k)..=(u.ceil() as i64 + k) {
+        for j in (v.floor() as i64 - k)..=(v.ceil() as i64 + k) {
+            if i > 0 && j > 0 {
+                continue;
+            }
+            let r = (t1 * (i as f64 * L) + t2 * (j as f64 * L) - x).norm();
+            if r > 0.0 {
+                sum += weight(r, RE);
+            }
+        }
+    }
+    sum
+}
+
+#[test]
+fn correction_grid_sees_both_walls_in_the_apex() {
+    let (sim, _) = build_simulation::<2>(&scene("corrected")).expect("case builds");
+    let wall = sim.wall();
+    // With `min` of half-spaces, |f| / |grad f| is the exact distance to the nearest plane
+    // (the foot of which lies on the wall: every corner is concave from the fluid).
+    for i in 0..40 {
+        for j in 0..30 {
+            let x = Vector::<2>::new(-0.195 + 0.01 * i as f64, 0.005 + 0.01 * j as f64);
+            let exact = ((x[1] - x[0]) * FRAC_1_SQRT_2)
+                .min((x[1] + x[0]) * FRAC_1_SQRT_2)
+                .min(0.2 - x[0].abs());
+            if exact > 0.0 {
+                let (d, _) = wall.distance_normal(&x);
+                assert!((d - exact).abs() < 1e-12, "{x:?}: {d} vs {exact}");
+            }
+        }
+    }
+    let grid = sim.correction().expect("corrected model has a grid");
+    let table = FlatWallTable::new::<2>(L, RE, 0.2 * L);
+    // On the bisector, at distance d from both walls: the second wall is as close as the
+    // first. Measured C: 1.76, 1.65, 1.58, 1.60 at d = 0.75, 1, 1.5, 2 l; the lattice
+    // reference gives 1.70 at d = l. (Before the surface relaxation let the two faces
+    // repel each other, surface dummies piled up on the apex and C at d = l was 2.29.)
+    for (dl, lo) in [(0.75, 1.4), (1.0, 1.4), (1.5, 1.4), (2.0, 1.3)] {
+        let x = Vector::<2>::new(0.0, dl * L / FRAC_1_SQRT_2);
+        let c = grid.eval(&x);
+        assert!(c > lo && c < 2.1, "C = {c} on the bisector at d = {dl} l");
+    }
+    let x = Vector::<2>::new(0.0, L / FRAC_1_SQRT_2);
+    let c_ref = corner_lattice_density(&x) / table.mean_density(L);
+    let c = grid.eval(&x);
+    assert!(
+        (c / c_ref - 1.0).abs() < 0.06,
+        "C = {c} at d = l on the bisector, lattice reference {c_ref}"
+    );
+    // Along the slope, away from the corners (6 to 14 l from the apex), the wall is flat:
+    // C = 1 (measured mean 1.000, points within 0.01).
+    let along = Vector::<2>::new(FRAC_1_SQRT_2, FRAC_1_SQRT_2);
+    let inward = Vector::<2>::new(-FRAC_1_SQRT_2, FRAC_1_SQRT_2);
+    for dl in [0.75, 1.0, 1.5, 2.0] {
+        let cs: Vec<f64> = (0..17)
+            .map(|k| grid.eval(&(along * ((6.0 + 0.5 * k as f64) * L) + inward * (dl * L))))
+            .collect();
+        let mean = cs.iter().sum::<f64>() / cs.len() as f64;
+        let worst = cs.iter().map(|c| (c - 1.0).abs()).fold(0.0, f64::max);
+        assert!(
+            (mean - 1.0).abs() < 0.01 && worst < 0.03,
+            "slope at d = {dl} l: mean C {mean}, worst |C - 1| {worst}"
+        );
+    }
+}
