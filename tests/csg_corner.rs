@@ -105,7 +105,11 @@ fn wedge_tank_both_models_settle_and_follow_the_analytic_line() {
             b.len() == 2 && b[0].hypot(b[1]) < 1.5 * L,
             "{model}: bottom point {b:?}"
         );
-        assert!(r.bottom_count >= 15, "{model}: {} at the apex", r.bottom_count);
+        assert!(
+            r.bottom_count >= 15,
+            "{model}: {} at the apex",
+            r.bottom_count
+        );
         assert!(
             r.rms_bottom < 0.05,
             "{model}: RMS within 2 re of the apex {:.2}%",
