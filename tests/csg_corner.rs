@@ -6,6 +6,8 @@
 //! mode (`cargo test --release --test csg_corner`; two runs of the full case, about 15 s
 //! each on one core).
 //!
+//! The 60-degree variant (`cases/wedge_tank_60.toml`) is the last test.
+//!
 //! Measured over four initial lattices (`tools/model_spread.sh cases/wedge_tank.toml
 //! --average-last 150`, fractions of `rho g H`; see docs/method.md):
 //!
@@ -34,8 +36,12 @@ const L: f64 = 0.01;
 const RE: f64 = 3.1 * L;
 
 fn scene(model: &str) -> Scene {
+    scene_of(CASE, model)
+}
+
+fn scene_of(case: &str, model: &str) -> Scene {
     Scene::load(
-        Path::new(CASE),
+        Path::new(case),
         &[("wall.model".to_string(), model.to_string())],
     )
     .expect("case loads")
@@ -49,14 +55,18 @@ struct Outcome {
 }
 
 fn run(model: &str) -> Outcome {
+    run_case(CASE, model, 150)
+}
+
+fn run_case(case: &str, model: &str, average_last: usize) -> Outcome {
     let opts = RunOptions {
-        average_last: 150,
+        average_last,
         ..RunOptions::default()
     };
-    let res = run_dim::<2>(&scene(model), &opts).expect("run completes");
+    let res = run_dim::<2>(&scene_of(case, model), &opts).expect("run completes");
     let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
     eprintln!(
-        "wedge {model}: near-wall RMS {:.2}% ({}), apex RMS {:.2}% ({}) at {:?}, C there {:.3}, median speed {:.4} m/s",
+        "{case} {model}: near-wall RMS {:.2}% ({}), apex RMS {:.2}% ({}) at {:?}, C there {:.3}, median speed {:.4} m/s",
         100.0 * report.rms_averaged,
         report.near_wall,
         100.0 * report.rms_bottom,
@@ -204,4 +214,51 @@ fn correction_grid_sees_both_walls_in_the_apex() {
             "slope at d = {dl} l: mean C {mean}, worst |C - 1| {worst}"
         );
     }
+}
+
+/// The 60-degree variant (`cases/wedge_tank_60.toml`, `dt = 0.001`): the flat model
+/// diverges from the apex on every initial lattice tried (near-wall RMS 63-92% of
+/// `rho g H` after the blow-up, four lattices), the corrected one stays stable (near-wall
+/// RMS 6.2-7.6%, within 2 re of the apex 10.8-13.5%, C there 1.15-1.19). Asserted: the
+/// corrected model is stable and bounded, and the flat one is unstable or less accurate.
+#[test]
+fn sixty_degree_wedge_corrected_model_stays_stable() {
+    let case = "cases/wedge_tank_60.toml";
+    let c = run_case(case, "corrected", 300);
+    let r = &c.report;
+    assert_eq!(c.escaped, 0, "corrected: particles left the tank");
+    assert_eq!(c.non_finite, 0, "corrected: non-finite fields");
+    let v_ref = (2.0 * 9.81 * r.depth).sqrt();
+    assert!(
+        (r.depth - 0.24).abs() < 0.02,
+        "corrected: depth {} m",
+        r.depth
+    );
+    // Measured median speed 0.073 m/s (0.034 sqrt(2 g H)).
+    assert!(
+        c.median_speed < 0.05 * v_ref,
+        "corrected: median speed {} m/s",
+        c.median_speed
+    );
+    assert!(r.near_wall > 50 && r.bottom_count >= 10);
+    assert!(
+        r.rms_averaged < 0.10 && r.rms_bottom < 0.17,
+        "corrected: near-wall RMS {:.2}%, apex {:.2}%",
+        100.0 * r.rms_averaged,
+        100.0 * r.rms_bottom
+    );
+    assert!(
+        r.correction_bottom > 1.05,
+        "C at the apex {}",
+        r.correction_bottom
+    );
+    let f = run_case(case, "flat", 300);
+    let unstable = f.escaped > 0 || f.non_finite > 0 || f.median_speed > 0.05 * v_ref;
+    assert!(
+        unstable || f.report.rms_averaged > r.rms_averaged,
+        "flat: stable (median speed {} m/s) and as accurate ({:.2}% against {:.2}%)",
+        f.median_speed,
+        100.0 * f.report.rms_averaged,
+        100.0 * r.rms_averaged
+    );
 }
