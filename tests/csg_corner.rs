@@ -3,8 +3,8 @@
 //! its reference `rho g (y_s - y)`. Both wall models must settle and follow the analytic
 //! line near the wall and near the apex; the corrected model's `C` must see the second
 //! wall inside the concave corner (`C > 1`), close to a lattice reference. Run in release
-//! mode (`cargo test --release --test csg_corner`; two runs of the full case, about 15 s
-//! each on one core).
+//! mode (`cargo test --release --test csg_corner`: two runs of each case's full length,
+//! about 35 s in all on two cores).
 //!
 //! The 60-degree variant (`cases/wedge_tank_60.toml`) is the last test.
 //!
@@ -17,7 +17,8 @@
 //! | corrected | 2.97 (2.83-3.10) | 3.88 (3.31-4.22) | 1.11 (1.105-1.113) |
 //!
 //! The corrected model is *not* better here (worse on every lattice), so no ranking is
-//! asserted; the bounds below leave about 0.4 points over the worst lattice. Dropping the
+//! asserted; the bounds below leave 0.4 points (whole wall) and 0.8 points (apex) over the
+//! worst lattice. Dropping the
 //! mirrored gradient wall term (`wall.gradient = "push"`) raises the near-wall RMS to
 //! 13.7% and the apex's to 16%; the mirrored Laplacian term is within noise on this tank
 //! (`wall.laplacian = "none"`: 2.2% flat, 3.0% corrected), so these bounds do not see it.
@@ -127,7 +128,7 @@ fn wedge_tank_both_models_settle_and_follow_the_analytic_line() {
         );
         if model == "corrected" {
             // Inside the concave corner the wall is closer than the nearest plane alone
-            // says: C > 1 (measured 1.105-1.117 on average over the apex particles).
+            // says: C > 1 (measured 1.105-1.113 on average over the apex particles).
             assert!(
                 r.correction_bottom > 1.05,
                 "C at the apex {}",
