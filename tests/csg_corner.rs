@@ -27,7 +27,8 @@ use imps::analysis::{hydrostatic_report, HydrostaticReport};
 use imps::boundary::FlatWallTable;
 use imps::geometry::{ImplicitField, Vector};
 use imps::kernel::weight;
-use imps::run::{build_simulation, run_dim, RunOptions};
+use imps::mps::StepError;
+use imps::run::{build_simulation, run_dim, RunError, RunOptions};
 use imps::scene::Scene;
 use std::f64::consts::FRAC_1_SQRT_2;
 use std::path::Path;
@@ -253,13 +254,28 @@ fn sixty_degree_wedge_corrected_model_stays_stable() {
         "C at the apex {}",
         r.correction_bottom
     );
-    let f = run_case(case, "flat", 300);
-    let unstable = f.escaped > 0 || f.non_finite > 0 || f.median_speed > 0.05 * v_ref;
-    assert!(
-        unstable || f.report.rms_averaged > r.rms_averaged,
-        "flat: stable (median speed {} m/s) and as accurate ({:.2}% against {:.2}%)",
-        f.median_speed,
-        100.0 * f.report.rms_averaged,
-        100.0 * r.rms_averaged
-    );
+    // The flat model diverges from the apex (measured: the run stops at step 3845 with
+    // a particle above re/dt); if it completes it must be unstable or less accurate.
+    let opts = RunOptions {
+        average_last: 300,
+        ..RunOptions::default()
+    };
+    match run_dim::<2>(&scene_of(case, "flat"), &opts) {
+        Err(RunError::Step(StepError::Diverged { step, .. })) => {
+            eprintln!("flat: diverged at step {step}")
+        }
+        Err(e) => panic!("flat: {e}"),
+        Ok(res) => {
+            let (fr, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
+            let s = &res.summary;
+            let unstable = s.escaped > 0 || s.non_finite > 0 || s.median_speed > 0.05 * v_ref;
+            assert!(
+                unstable || fr.rms_averaged > r.rms_averaged,
+                "flat: stable (median speed {} m/s) and as accurate ({:.2}% against {:.2}%)",
+                s.median_speed,
+                100.0 * fr.rms_averaged,
+                100.0 * r.rms_averaged
+            );
+        }
+    }
 }

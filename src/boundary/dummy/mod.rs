@@ -201,7 +201,8 @@ fn matched(
         let want = (MIN_OVERSAMPLING * t as f64).ceil() as usize;
         let mut attempt = 1;
         while count < want && attempt < 4 {
-            let ratio = (count.max(1) as f64 / (1.5 * t as f64)).powf(1.0 / manifold_dim as f64);
+            let ratio =
+                poisson_disk::root(count.max(1) as f64 / (1.5 * t as f64), manifold_dim as i32);
             r *= ratio.clamp(0.5, 0.95);
             count = draw(r);
             attempt += 1;

@@ -53,7 +53,19 @@ fn annulus_radius(rng: &mut SplitMix64, r: f64, m: usize) -> f64 {
     let m = m.max(1) as i32;
     let lo = r.powi(m);
     let hi = (2.0 * r).powi(m);
-    rng.uniform(lo, hi).powf(1.0 / m as f64)
+    root(rng.uniform(lo, hi), m)
+}
+
+/// `x^(1/m)` by `sqrt` / `cbrt`, not `powf`: the compiler may rewrite `powf(x, 0.5)` as
+/// `sqrt(x)` in one instantiation of a generic caller and not in another, and the two
+/// can differ in the last bit, which made runs differ between front ends.
+pub(crate) fn root(x: f64, m: i32) -> f64 {
+    match m {
+        1 => x,
+        2 => x.sqrt(),
+        3 => x.cbrt(),
+        _ => x.powf(1.0 / m as f64),
+    }
 }
 
 /// Nodes of a lattice of spacing `step` covering `region` (inclusive), in a fixed order.
