@@ -384,15 +384,6 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
 
     /// Advance one time step.
     pub fn step(&mut self) -> Result<StepStats, StepError> {
-        if let Some(cfl) = self.settings.cfl {
-            let v = self.last.max_speed;
-            let limit = if v > 0.0 {
-                cfl * self.settings.spacing / v
-            } else {
-                f64::INFINITY
-            };
-            self.settings.dt = self.dt_max.min(limit);
-        }
         let dt = self.settings.dt;
         let g = self.gravity();
         self.ensure_neighbors();
@@ -427,6 +418,15 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                 speed: max_speed,
                 limit: self.settings.re / dt,
             });
+        }
+        // The next step's time step, known at the boundary (wall schedules use it).
+        if let Some(cfl) = self.settings.cfl {
+            let limit = if max_speed > 0.0 {
+                cfl * self.settings.spacing / max_speed
+            } else {
+                f64::INFINITY
+            };
+            self.settings.dt = self.dt_max.min(limit);
         }
         self.last = StepStats {
             step: self.step,
