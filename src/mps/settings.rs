@@ -140,6 +140,8 @@ pub struct Settings<const D: usize> {
     pub density: f64,
     /// Kinematic viscosity `nu` [m^2/s] (used when `effects.viscosity`).
     pub viscosity: f64,
+    /// The viscosity's wall part: no-slip (true) or free-slip (false) walls.
+    pub no_slip: bool,
     /// Gravity [m/s^2].
     pub gravity: [f64; D],
     /// Sound speed `c_s` of the compressibility term `p / (dt c_s)^2` [m/s].

@@ -184,6 +184,11 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     pub fn particles(&self) -> &Particles<D> {
         &self.particles
     }
+    /// The particle state, to set initial conditions (velocities, a restart). Positions
+    /// moved here are picked up by the next step's neighbour check.
+    pub fn particles_mut(&mut self) -> &mut Particles<D> {
+        &mut self.particles
+    }
     pub fn wall(&self) -> &F {
         &self.wall
     }
@@ -452,6 +457,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             let (pos, vel) = (&self.particles.position, &self.particles.velocity);
             let (nl, ws) = (&self.neighbors, &self.wall_samples);
             let speed = &self.wall_speed;
+            let no_slip = s.no_slip;
             let acc = &mut self.scratch;
             self.timers.time("viscosity", || {
                 acc.par_iter_mut().enumerate().for_each(|(i, a)| {
@@ -466,8 +472,10 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                     }
                     // Wall part: a no-slip wall, `nu 2D/(lambda n0) (u_w - v_i) n_iw`, with
                     // the wall's normal velocity `u_w = u_n n`.
-                    let uw = ws[i].normal * Self::wall_speed_of(speed, i);
-                    lap += (uw - vi) * ws[i].values.density;
+                    if no_slip {
+                        let uw = ws[i].normal * Self::wall_speed_of(speed, i);
+                        lap += (uw - vi) * ws[i].values.density;
+                    }
                     *a = lap * coef;
                 });
             });

@@ -340,6 +340,7 @@ impl Scene {
             cfl: c.numerics.cfl,
             density: c.physics.density,
             viscosity: c.physics.viscosity,
+            no_slip: c.physics.no_slip,
             gravity,
             sound_speed: c.numerics.sound_speed,
             surface_threshold: c.numerics.surface_threshold,

@@ -50,6 +50,9 @@ pub struct Physics {
     /// Kinematic viscosity `nu` [m^2/s]; used by the `viscosity` effect.
     #[serde(default)]
     pub viscosity: f64,
+    /// The viscosity's wall part (a no-slip wall); `false` makes the wall free-slip.
+    #[serde(default = "default_true")]
+    pub no_slip: bool,
     /// Gravity vector [m/s^2], `dimension` entries; used by the `gravity` effect.
     #[serde(default)]
     pub gravity: Vec<f64>,
