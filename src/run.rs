@@ -194,13 +194,31 @@ pub fn run_simulation<const D: usize>(
     let (mut it_sum, mut it_max, mut res_sum, mut res_max, mut unconverged) =
         (0usize, 0, 0.0, 0.0f64, 0);
     let t0 = Instant::now();
+    // A failed step ends the loop; the sinks still get the summary (with the error) and the
+    // last state, so a diverged run leaves its evidence behind.
+    let mut failure: Option<RunError> = None;
+    let mut done = 0;
     for k in 0..steps {
-        if let Some(update) = driver.before_step(&mut sim).map_err(RunError::Wall)? {
-            for s in sinks.iter_mut() {
-                s.wall_update(&update)?;
+        match driver.before_step(&mut sim) {
+            Ok(Some(update)) => {
+                for s in sinks.iter_mut() {
+                    s.wall_update(&update)?;
+                }
+            }
+            Ok(None) => {}
+            Err(e) => {
+                failure = Some(RunError::Wall(e));
+                break;
             }
         }
-        let st = sim.step()?;
+        let st = match sim.step() {
+            Ok(st) => st,
+            Err(e) => {
+                failure = Some(e.into());
+                break;
+            }
+        };
+        done += 1;
         it_sum += st.ppe_iterations;
         it_max = it_max.max(st.ppe_iterations);
         res_sum += st.ppe_residual;
@@ -239,7 +257,8 @@ pub fn run_simulation<const D: usize>(
         pb.finish_and_clear();
     }
     let avg: Option<Vec<f64>> =
-        (k_avg > 0).then(|| p_sum.iter().map(|s| s / k_avg as f64).collect());
+        (k_avg > 0 && failure.is_none()).then(|| p_sum.iter().map(|s| s / k_avg as f64).collect());
+    let steps = done;
     let mut speeds: Vec<f64> = sim.particles().velocity.iter().map(|v| v.norm()).collect();
     speeds.sort_by(|a, b| a.total_cmp(b));
     let median_speed = if speeds.is_empty() {
@@ -281,6 +300,7 @@ pub fn run_simulation<const D: usize>(
         free_surface: s.free_surface.name().to_string(),
         precompute: precompute.map(|p| p.summary),
         wall_updates: driver.is_scheduled().then(|| driver.stats.clone()),
+        error: failure.as_ref().map(|e| e.to_string()),
     };
     let frame = Frame {
         step: sim.step_count(),
@@ -290,6 +310,9 @@ pub fn run_simulation<const D: usize>(
     };
     for sink in sinks.iter_mut() {
         sink.finish(&frame, &summary)?;
+    }
+    if let Some(e) = failure {
+        return Err(e);
     }
     Ok(RunResult {
         summary,

@@ -337,3 +337,35 @@ fn every_case_runs() {
         }
     }
 }
+
+/// A run that diverges stops with an error and a non-zero status, and still leaves its
+/// summary (with the error and the steps completed) and its last state behind.
+#[test]
+fn a_diverged_run_leaves_its_summary_and_last_state() {
+    let dir = tmp("diverged");
+    let o = imps(&[
+        "run",
+        "cases/hydrostatic_circle_tight.toml",
+        "--set",
+        "wall.model=flat",
+        "--set",
+        "numerics.dt=0.03",
+        "--set",
+        "start.settle_steps=0",
+        "--steps",
+        "200",
+        "-q",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("diverged"));
+    let s = read_json(&dir.join("summary.json"));
+    assert!(s["error"].as_str().unwrap().contains("diverged"));
+    assert!(s["steps"].as_u64().unwrap() < 200);
+    let rows = std::fs::read_to_string(dir.join("final.csv")).unwrap();
+    assert_eq!(
+        rows.lines().count() as u64,
+        1 + s["particles"].as_u64().unwrap()
+    );
+}

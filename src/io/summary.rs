@@ -43,6 +43,10 @@ pub struct Summary {
     /// Wall-parameter updates and `C_m` recomputes (scenes with moving walls).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub wall_updates: Option<crate::wall_driver::WallUpdateStats>,
+    /// Why the run stopped early (a diverged step, a bad wall update); `steps` then counts
+    /// the steps completed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
