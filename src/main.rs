@@ -74,6 +74,33 @@ enum Command {
         #[arg(long, value_name = "K", default_value_t = 100)]
         average_last: usize,
     },
+    /// Run a case as a long-lived stepping process on a Zenoh session (a co-simulation
+    /// unit): frames, stats and errors out, wall parameters and step requests in, all
+    /// under `imps/NAME/` (see docs/zenoh.md).
+    Serve {
+        case: PathBuf,
+        /// The process name in the key space `imps/NAME/...` (default: the case name).
+        #[arg(long)]
+        name: Option<String>,
+        /// Listen on this Zenoh endpoint, e.g. `tcp/127.0.0.1:7447` (repeatable; default
+        /// `tcp/127.0.0.1:7447` when neither --listen nor --connect is given).
+        #[arg(long, value_name = "ENDPOINT")]
+        listen: Vec<String>,
+        /// Connect to this Zenoh endpoint (repeatable).
+        #[arg(long, value_name = "ENDPOINT")]
+        connect: Vec<String>,
+        /// Advance only on step requests (`imps/NAME/step`).
+        #[arg(long)]
+        lockstep: bool,
+        /// End after this many steps (default: run until stopped).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
+        /// Steps between frames (default: the case's `output.interval`, else 10).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        interval: Option<u64>,
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
+        set: Vec<(String, String)>,
+    },
     /// Validate a case file without running it.
     Check {
         case: PathBuf,
@@ -211,6 +238,42 @@ fn main() -> ExitCode {
                 progress: true,
             };
             print_json(imps::analysis::run_hydrostatic(&scene, &opts))
+        }
+        Command::Serve {
+            case,
+            name,
+            listen,
+            connect,
+            lockstep,
+            steps,
+            interval,
+            set,
+        } => {
+            let scene = match load(&case, &set) {
+                Ok(s) => s,
+                Err(code) => return code,
+            };
+            let opts = imps::serve::ServeOptions {
+                name: name.unwrap_or_else(|| scene.name.clone()),
+                session: imps::serve::SessionOptions { listen, connect },
+                lockstep,
+                steps: steps.map(|s| s as usize),
+                interval: interval.map(|s| s as usize),
+            };
+            print_json(imps::serve::serve(&scene, &opts, |r| {
+                eprintln!(
+                    "imps serve: ready: {} on {} ({} particles, {}, frames every {} steps)",
+                    r.prefix,
+                    if r.listen.is_empty() {
+                        format!("connect {}", r.connect.join(", "))
+                    } else {
+                        r.listen.join(", ")
+                    },
+                    r.particles,
+                    if r.lockstep { "lock-step" } else { "free-running" },
+                    r.interval
+                );
+            }))
         }
         Command::Check { case, set } => {
             let scene = match load(&case, &set) {

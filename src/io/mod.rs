@@ -2,6 +2,7 @@
 //! [`Sink`] and receives the same [`Frame`]s; a run without sinks does no output work.
 
 pub mod csv;
+pub mod foxglove;
 pub mod summary;
 
 use crate::mps::Particles;

@@ -1,0 +1,164 @@
+#!/usr/bin/env python3
+"""Example controller for `imps serve`, written against the documented key space only
+(docs/zenoh.md), with the `eclipse-zenoh` package and Foxglove's published protobuf
+schemas (`foxglove-schemas-protobuf`); nothing from this project.
+
+It subscribes to `imps/<NAME>/frame`, decodes each `foxglove.PointCloud`, prints what it
+sees (step, time, particle count, pressure and number-density ranges, the wall parameter
+the frame was computed with), and oscillates a wall parameter by putting a new value on
+`imps/<NAME>/param/<PARAM>` after every frame. The value moves between the parameter's value at the start and that plus `--amplitude`
+(`v = v0 + A (1 - cos(2 pi k / period)) / 2` at the k-th frame; a negative amplitude moves
+it the other way). It measures the latency from each put to the
+first frame that reflects it. With `--check-errors` it first puts a malformed value and
+expects the rejection on `imps/<NAME>/error`.
+
+    python3 tools/zenoh_controller.py --connect tcp/127.0.0.1:7447 --name hydrostatic_circle \
+        --param radius --amplitude 0.005 --period 8 --frames 40
+
+Exit status 0 when it saw `--frames` frames and at least one put reflected in a frame.
+"""
+
+import argparse
+import json
+import math
+import queue
+import struct
+import sys
+import time
+
+import zenoh
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+
+SIZES = {
+    PackedElementField.UINT8: "B",
+    PackedElementField.INT8: "b",
+    PackedElementField.UINT16: "H",
+    PackedElementField.INT16: "h",
+    PackedElementField.UINT32: "I",
+    PackedElementField.INT32: "i",
+    PackedElementField.FLOAT32: "f",
+    PackedElementField.FLOAT64: "d",
+}
+
+
+def decode(payload):
+    """A PointCloud's columns by field name."""
+    pc = PointCloud()
+    pc.ParseFromString(payload)
+    stride = pc.point_stride
+    n = len(pc.data) // stride if stride else 0
+    cols = {}
+    for f in pc.fields:
+        fmt = "<" + SIZES[f.type]
+        cols[f.name] = [struct.unpack_from(fmt, pc.data, i * stride + f.offset)[0] for i in range(n)]
+    return pc, n, cols
+
+
+def open_session(connect):
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps(connect))
+    conf.insert_json5("listen/endpoints", "[]")
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+def get_json(session, key, payload=None, timeout=10.0):
+    for reply in session.get(key, payload=payload, timeout=timeout):
+        if reply.ok is not None:
+            return json.loads(reply.ok.payload.to_string())
+        raise RuntimeError(f"{key}: error reply {reply.err.payload.to_string()}")
+    raise RuntimeError(f"{key}: no reply")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--connect", action="append", required=True, help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    ap.add_argument("--name", required=True, help="the server's NAME (imps/NAME/...)")
+    ap.add_argument("--param", required=True, help="the wall parameter to oscillate")
+    ap.add_argument("--amplitude", type=float, default=0.005)
+    ap.add_argument("--period", type=float, default=8.0, help="frames per oscillation")
+    ap.add_argument("--frames", type=int, default=20, help="frames to see before ending")
+    ap.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for a frame")
+    ap.add_argument("--check-errors", action="store_true", help="first put a malformed value")
+    args = ap.parse_args()
+
+    prefix = f"imps/{args.name}"
+    session = open_session(args.connect)
+    frames = queue.Queue()
+    errors = queue.Queue()
+    stats = {}
+    sub_frames = session.declare_subscriber(
+        f"{prefix}/frame",
+        lambda s: frames.put((time.monotonic(), s.payload.to_bytes(), str(s.encoding),
+                              s.attachment.to_string() if s.attachment is not None else "{}")),
+    )
+    sub_errors = session.declare_subscriber(f"{prefix}/error", lambda s: errors.put(s.payload.to_string()))
+    sub_stats = session.declare_subscriber(f"{prefix}/stats", lambda s: stats.update(json.loads(s.payload.to_string())))
+
+    params = get_json(session, f"{prefix}/params")
+    print(f"params: {json.dumps(params)}", flush=True)
+    if args.param not in params:
+        print(f"error: the server has no parameter `{args.param}`", file=sys.stderr)
+        return 2
+    center = params[args.param]["value"]
+    key = f"{prefix}/param/{args.param}"
+
+    if args.check_errors:
+        session.put(key, "not-a-number")
+        reason = json.loads(errors.get(timeout=args.timeout))
+        print(f"rejected as expected: {reason['reason']}", flush=True)
+
+    pending = []  # (value, put time)
+    latencies = []
+    seen = 0
+    k = 0
+    while seen < args.frames:
+        try:
+            t_recv, payload, encoding, attachment = frames.get(timeout=args.timeout)
+        except queue.Empty:
+            print(f"error: no frame within {args.timeout} s", file=sys.stderr)
+            return 1
+        seen += 1
+        pc, n, cols = decode(payload)
+        meta = json.loads(attachment)
+        value = meta.get("params", {}).get(args.param)
+        p, nd = cols["pressure"], cols["number_density"]
+        print(
+            f"frame step={meta.get('step')} t={pc.timestamp.seconds + pc.timestamp.nanos * 1e-9:.4f} "
+            f"particles={n} encoding={encoding} p=[{min(p):.1f}, {max(p):.1f}] mean {sum(p) / n:.1f} Pa "
+            f"n=[{min(nd):.3f}, {max(nd):.3f}] {args.param}={value}",
+            flush=True,
+        )
+        for v, t_put in list(pending):
+            if value is not None and abs(value - v) < 1e-12:
+                latencies.append(t_recv - t_put)
+                print(f"reflected {args.param}={v} after {1e3 * (t_recv - t_put):.2f} ms", flush=True)
+                pending = [(w, t) for (w, t) in pending if t > t_put]
+                break
+        k += 1
+        v = round(center + args.amplitude * (1 - math.cos(2 * math.pi * k / args.period)) / 2, 9)
+        session.put(key, repr(v))
+        pending.append((v, time.monotonic()))
+
+    while not errors.empty():
+        print(f"error key: {errors.get()}", flush=True)
+    summary = {
+        "frames": seen,
+        "puts": k,
+        "reflected": len(latencies),
+        "latency_ms_mean": 1e3 * sum(latencies) / len(latencies) if latencies else None,
+        "latency_ms_max": 1e3 * max(latencies) if latencies else None,
+        "last_stats_step": stats.get("step"),
+        "recomputes": stats.get("wall_updates", {}).get("recomputes"),
+    }
+    print(f"summary: {json.dumps(summary)}", flush=True)
+    for s in (sub_frames, sub_errors, sub_stats):
+        s.undeclare()
+    session.close()
+    return 0 if seen >= args.frames and latencies else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
