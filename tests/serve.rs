@@ -41,8 +41,12 @@ struct Server {
 
 impl Server {
     fn start(name: &str, extra: &[&str]) -> Server {
+        Server::start_case(CASE, name, extra)
+    }
+
+    fn start_case(case: &str, name: &str, extra: &[&str]) -> Server {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-        let mut args = vec!["serve", CASE, "--name", name, "--listen", &endpoint];
+        let mut args = vec!["serve", case, "--name", name, "--listen", &endpoint];
         args.extend_from_slice(&FAST);
         args.extend_from_slice(extra);
         let mut child = Command::new(env!("CARGO_BIN_EXE_imps"))
@@ -354,7 +358,13 @@ fn python_controller_drives_the_server() {
         eprintln!("skipped: python3 lacks eclipse-zenoh / foxglove-schemas-protobuf");
         return;
     }
-    let srv = Server::start("py", &["--steps", "200000", "--interval", "5"]);
+    // The piston tank without its schedule: the controller moves the piston (a wall
+    // velocity enters the step, the case has the `moving_wall` effect).
+    let srv = Server::start_case(
+        "cases/piston_tank.toml",
+        "py",
+        &["--steps", "200000", "--interval", "5", "--set", "schedule=[]"],
+    );
     let o = Command::new("python3")
         .args([
             "tools/zenoh_controller.py",
@@ -363,11 +373,11 @@ fn python_controller_drives_the_server() {
             "--name",
             "py",
             "--param",
-            "radius",
+            "piston",
             "--amplitude",
             "0.002",
             "--period",
-            "6",
+            "12",
             "--frames",
             "24",
             "--check-errors",
@@ -388,5 +398,7 @@ fn python_controller_drives_the_server() {
             .unwrap(),
     )
     .unwrap();
-    assert!(summary["reflected"].as_u64().unwrap() >= 10, "{summary}");
+    // Every put shows within a frame or two: about one put per two frames.
+    assert!(summary["reflected"].as_u64().unwrap() >= 8, "{summary}");
+    assert!(summary["latency_ms_max"].as_f64().unwrap() > 0.0);
 }

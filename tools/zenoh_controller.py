@@ -5,15 +5,17 @@ schemas (`foxglove-schemas-protobuf`); nothing from this project.
 
 It subscribes to `imps/<NAME>/frame`, decodes each `foxglove.PointCloud`, prints what it
 sees (step, time, particle count, pressure and number-density ranges, the wall parameter
-the frame was computed with), and oscillates a wall parameter by putting a new value on
-`imps/<NAME>/param/<PARAM>` after every frame. The value moves between the parameter's value at the start and that plus `--amplitude`
-(`v = v0 + A (1 - cos(2 pi k / period)) / 2` at the k-th frame; a negative amplitude moves
-it the other way). It measures the latency from each put to the
-first frame that reflects it. With `--check-errors` it first puts a malformed value and
-expects the rejection on `imps/<NAME>/error`.
+the frame was computed with), and oscillates a wall parameter: it puts a new value on
+`imps/<NAME>/param/<PARAM>` once the previous one shows in a frame, moving it between the
+value at the start and that plus `--amplitude` (the k-th put is
+`v0 + A (1 - cos(2 pi k / period)) / 2`; a negative amplitude moves it the other way). It
+measures the latency from each put to the first frame that reflects it, and keeps up with
+a fast server by decoding only the newest frame. With `--check-errors` it first puts a
+malformed value and expects the rejection on `imps/<NAME>/error`.
 
-    python3 tools/zenoh_controller.py --connect tcp/127.0.0.1:7447 --name hydrostatic_circle \
-        --param radius --amplitude 0.005 --period 8 --frames 40
+    imps serve cases/piston_tank.toml --set 'schedule=[]' --listen tcp/127.0.0.1:7447 &
+    python3 tools/zenoh_controller.py --connect tcp/127.0.0.1:7447 --name piston_tank \
+        --param piston --amplitude 0.002 --period 12 --frames 40
 
 Exit status 0 when it saw `--frames` frames and at least one put reflected in a frame.
 """
@@ -77,8 +79,8 @@ def main():
     ap.add_argument("--connect", action="append", required=True, help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
     ap.add_argument("--name", required=True, help="the server's NAME (imps/NAME/...)")
     ap.add_argument("--param", required=True, help="the wall parameter to oscillate")
-    ap.add_argument("--amplitude", type=float, default=0.005)
-    ap.add_argument("--period", type=float, default=8.0, help="frames per oscillation")
+    ap.add_argument("--amplitude", type=float, default=0.002)
+    ap.add_argument("--period", type=float, default=12.0, help="puts per oscillation")
     ap.add_argument("--frames", type=int, default=20, help="frames to see before ending")
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for a frame")
     ap.add_argument("--check-errors", action="store_true", help="first put a malformed value")
@@ -110,16 +112,20 @@ def main():
         reason = json.loads(errors.get(timeout=args.timeout))
         print(f"rejected as expected: {reason['reason']}", flush=True)
 
-    pending = []  # (value, put time)
+    last_put = None  # (value, put time): the put waiting to show in a frame
     latencies = []
-    seen = 0
-    k = 0
+    seen = skipped = k = 0
     while seen < args.frames:
         try:
-            t_recv, payload, encoding, attachment = frames.get(timeout=args.timeout)
+            item = frames.get(timeout=args.timeout)
         except queue.Empty:
             print(f"error: no frame within {args.timeout} s", file=sys.stderr)
             return 1
+        # Keep up with the server: decode only the newest frame.
+        while not frames.empty():
+            item = frames.get()
+            skipped += 1
+        t_recv, payload, encoding, attachment = item
         seen += 1
         pc, n, cols = decode(payload)
         meta = json.loads(attachment)
@@ -131,21 +137,23 @@ def main():
             f"n=[{min(nd):.3f}, {max(nd):.3f}] {args.param}={value}",
             flush=True,
         )
-        for v, t_put in list(pending):
-            if value is not None and abs(value - v) < 1e-12:
-                latencies.append(t_recv - t_put)
-                print(f"reflected {args.param}={v} after {1e3 * (t_recv - t_put):.2f} ms", flush=True)
-                pending = [(w, t) for (w, t) in pending if t > t_put]
-                break
+        if last_put is not None:
+            v, t_put = last_put
+            if t_recv < t_put or value is None or abs(value - v) > 1e-12:
+                continue  # not yet: wait for the next frame
+            latencies.append(t_recv - t_put)
+            print(f"reflected {args.param}={v} after {1e3 * (t_recv - t_put):.2f} ms", flush=True)
+        # The previous value shows in the frames: move the wall on.
         k += 1
         v = round(center + args.amplitude * (1 - math.cos(2 * math.pi * k / args.period)) / 2, 9)
+        last_put = (v, time.monotonic())
         session.put(key, repr(v))
-        pending.append((v, time.monotonic()))
 
     while not errors.empty():
         print(f"error key: {errors.get()}", flush=True)
     summary = {
         "frames": seen,
+        "skipped": skipped,
         "puts": k,
         "reflected": len(latencies),
         "latency_ms_mean": 1e3 * sum(latencies) / len(latencies) if latencies else None,

@@ -61,6 +61,12 @@ fn set_table(t: &mut Table, parts: &[&str], value: Value) -> Result<(), String> 
                 *old = value;
                 *old.decor_mut() = decor;
             }
+            // `--set schedule=[]` drops an array of tables (e.g. a case's schedule).
+            Some(item @ Item::ArrayOfTables(_))
+                if value.as_array().is_some_and(|a| a.is_empty()) =>
+            {
+                *item = Item::Value(value);
+            }
             Some(_) => return Err(format!("`{first}` is a table, not a value")),
             None => {
                 t.insert(first, Item::Value(value));
@@ -175,5 +181,10 @@ mod tests {
         assert_eq!(out.lines().position(|l| l.starts_with("model")), Some(2));
         assert!(apply(&mut doc, "wall", "3").is_err());
         assert!(apply(&mut doc, "r.7.x", "3").is_err());
+        // An array of tables can be emptied, not replaced.
+        assert!(apply(&mut doc, "r", "[1]").is_err());
+        apply(&mut doc, "r", "[]").unwrap();
+        let v: toml::Value = toml::from_str(&doc.to_string()).unwrap();
+        assert_eq!(v["r"].as_array().map(|a| a.len()), Some(0));
     }
 }
