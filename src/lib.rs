@@ -18,6 +18,6 @@ pub mod neighbors;
 pub mod rng;
 pub mod run;
 pub mod scene;
-pub mod serve;
 pub mod schedule;
+pub mod serve;
 pub mod wall_driver;

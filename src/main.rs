@@ -270,7 +270,11 @@ fn main() -> ExitCode {
                         r.listen.join(", ")
                     },
                     r.particles,
-                    if r.lockstep { "lock-step" } else { "free-running" },
+                    if r.lockstep {
+                        "lock-step"
+                    } else {
+                        "free-running"
+                    },
                     r.interval
                 );
             }))

@@ -65,24 +65,30 @@ impl Server {
                 }
             }
         });
+        // Owned at once, so that a failing test kills it (Drop).
+        let mut srv = Server {
+            child,
+            endpoint,
+            particles: 0,
+            stderr: rx,
+        };
         let t0 = Instant::now();
         loop {
-            let line = rx
+            let line = srv
+                .stderr
                 .recv_timeout(Duration::from_secs(300).saturating_sub(t0.elapsed()))
                 .expect("the server gets ready");
             if let Some(rest) = line.split_once("ready: ").map(|(_, r)| r) {
-                assert!(rest.starts_with(&format!("imps/{name} on {endpoint}")), "{line}");
-                let particles = rest
+                assert!(
+                    rest.starts_with(&format!("imps/{name} on {}", srv.endpoint)),
+                    "{line}"
+                );
+                srv.particles = rest
                     .split_once('(')
                     .and_then(|(_, r)| r.split_whitespace().next())
                     .and_then(|n| n.parse().ok())
                     .expect("particle count in the ready line");
-                return Server {
-                    child,
-                    endpoint,
-                    particles,
-                    stderr: rx,
-                };
+                return srv;
             }
         }
     }
@@ -196,7 +202,12 @@ fn free_running_frames_and_parameter_change() {
     assert!(p.iter().chain(n).all(|v| v.is_finite()));
     // Hydrostatic: the deep particles carry rho g h, the shallow ones little.
     let mean = |sel: &dyn Fn(f64) -> bool| {
-        let v: Vec<f64> = y.iter().zip(p).filter(|(y, _)| sel(**y)).map(|(_, p)| *p).collect();
+        let v: Vec<f64> = y
+            .iter()
+            .zip(p)
+            .filter(|(y, _)| sel(**y))
+            .map(|(_, p)| *p)
+            .collect();
         v.iter().sum::<f64>() / v.len() as f64
     };
     let (deep, shallow) = (mean(&|y| y < -0.11), mean(&|y| y > -0.03));
@@ -236,12 +247,21 @@ fn free_running_frames_and_parameter_change() {
     assert_eq!(w["recomputes"], 1, "{st}");
     assert!(w["nodes_recomputed"].as_u64().unwrap() > 0, "{st}");
     assert!(st["last_update"]["recompute_seconds"].as_f64().unwrap() > 0.0);
-    for key in ["step", "time", "ppe_iterations", "ppe_residual", "max_speed", "frame_publish_seconds"] {
+    for key in [
+        "step",
+        "time",
+        "ppe_iterations",
+        "ppe_residual",
+        "max_speed",
+        "frame_publish_seconds",
+    ] {
         assert!(st.get(key).is_some(), "stats lack `{key}`: {st}");
     }
     eprintln!(
         "recompute: {} nodes in {:.4} s; frame publication {:.3} ms per frame",
-        w["nodes_recomputed"], w["last_recompute_seconds"], 1e3 * st["frame_publish_seconds"].as_f64().unwrap()
+        w["nodes_recomputed"],
+        w["last_recompute_seconds"],
+        1e3 * st["frame_publish_seconds"].as_f64().unwrap()
     );
     // The params query answers the new value and the range.
     let q = query(&s, "imps/free/params".into(), "").unwrap();
@@ -255,11 +275,17 @@ fn free_running_frames_and_parameter_change() {
 /// request and replies with the step reached and the stats; a frame follows each request.
 #[test]
 fn lockstep_advances_exactly_n_steps() {
-    let srv = Server::start("lock", &["--lockstep", "--interval", "1000", "--steps", "40"]);
+    let srv = Server::start(
+        "lock",
+        &["--lockstep", "--interval", "1000", "--steps", "40"],
+    );
     let s = srv.client();
     let (_frames, frames) = subscribe(&s, "imps/lock/frame".into());
     std::thread::sleep(Duration::from_millis(500));
-    assert!(frames.try_recv().is_err(), "a lock-step process stepped by itself");
+    assert!(
+        frames.try_recv().is_err(),
+        "a lock-step process stepped by itself"
+    );
     let r = query(&s, "imps/lock/step".into(), "5").unwrap();
     assert_eq!(r["step"], 5, "{r}");
     assert_eq!(r["stats"]["step"], 5);
@@ -310,7 +336,11 @@ fn bad_input_is_rejected_and_the_run_continues() {
         ("imps/bad/param/radius", "0.01", "out of range"),
         ("imps/bad/param/radius", "0.14 m", "not a number"),
         ("imps/bad/param/radius", "", "not a number"),
-        ("imps/bad/param/radius/x", "0.14", "unknown parameter `radius/x`"),
+        (
+            "imps/bad/param/radius/x",
+            "0.14",
+            "unknown parameter `radius/x`",
+        ),
         ("imps/bad/step", "many", "not a positive whole number"),
         ("imps/bad/step", "-3", "not a positive whole number"),
         ("imps/bad/step", "0", "outside"),
@@ -321,14 +351,22 @@ fn bad_input_is_rejected_and_the_run_continues() {
         assert_eq!(e["key"], key, "{e}");
         assert_eq!(e["payload"], payload, "{e}");
         let reason = e["reason"].as_str().unwrap();
-        assert!(reason.contains(needle), "{key} `{payload}`: `{reason}` lacks `{needle}`");
+        assert!(
+            reason.contains(needle),
+            "{key} `{payload}`: `{reason}` lacks `{needle}`"
+        );
     }
     // Invalid UTF-8.
-    s.put("imps/bad/param/radius", vec![0xffu8, 0xfe]).wait().unwrap();
+    s.put("imps/bad/param/radius", vec![0xffu8, 0xfe])
+        .wait()
+        .unwrap();
     assert!(error_reason(&errors).contains("not UTF-8"));
     // A malformed step query gets an error reply as well.
     let e = query(&s, "imps/bad/step".into(), "1.5").unwrap_err();
-    assert!(e["reason"].as_str().unwrap().contains("whole number"), "{e}");
+    assert!(
+        e["reason"].as_str().unwrap().contains("whole number"),
+        "{e}"
+    );
     assert!(error_reason(&errors).contains("whole number"));
     // Nothing changed, and the run continues: good input after bad.
     let q = query(&s, "imps/bad/params".into(), "").unwrap();
@@ -363,7 +401,14 @@ fn python_controller_drives_the_server() {
     let srv = Server::start_case(
         "cases/piston_tank.toml",
         "py",
-        &["--steps", "200000", "--interval", "5", "--set", "schedule=[]"],
+        &[
+            "--steps",
+            "200000",
+            "--interval",
+            "5",
+            "--set",
+            "schedule=[]",
+        ],
     );
     let o = Command::new("python3")
         .args([
@@ -390,7 +435,9 @@ fn python_controller_drives_the_server() {
     let frames: Vec<&str> = out.lines().filter(|l| l.starts_with("frame ")).collect();
     assert_eq!(frames.len(), 24);
     let count = format!("particles={}", srv.particles);
-    assert!(frames.iter().all(|l| l.contains(&count) && l.contains("foxglove.PointCloud")));
+    assert!(frames
+        .iter()
+        .all(|l| l.contains(&count) && l.contains("foxglove.PointCloud")));
     assert!(out.contains("rejected as expected: payload `not-a-number` is not a number"));
     let summary: Value = serde_json::from_str(
         out.lines()

@@ -105,7 +105,16 @@ pub struct PointCloud {
 pub const POINT_CLOUD_SCHEMA: &str = "foxglove.PointCloud";
 
 /// The point fields, in order, each a `FLOAT64`.
-pub const FIELDS: [&str; 8] = ["x", "y", "z", "vx", "vy", "vz", "pressure", "number_density"];
+pub const FIELDS: [&str; 8] = [
+    "x",
+    "y",
+    "z",
+    "vx",
+    "vy",
+    "vz",
+    "pressure",
+    "number_density",
+];
 
 /// Bytes per point.
 pub const POINT_STRIDE: usize = 8 * FIELDS.len();
@@ -226,7 +235,13 @@ mod tests {
         };
         let pc = decode_point_cloud(&encode_point_cloud(&frame)).unwrap();
         assert_eq!(pc.point_stride, 64);
-        assert_eq!(pc.timestamp, Some(Timestamp { seconds: 1, nanos: 250_000_000 }));
+        assert_eq!(
+            pc.timestamp,
+            Some(Timestamp {
+                seconds: 1,
+                nanos: 250_000_000
+            })
+        );
         let cols = columns(&pc).unwrap();
         let names: Vec<&str> = cols.iter().map(|(n, _)| n.as_str()).collect();
         assert_eq!(names, FIELDS);

@@ -51,7 +51,8 @@ impl KeySpace {
 
     /// The parameter name of a key under `param/`.
     pub fn param_name<'a>(&self, key: &'a str) -> Option<&'a str> {
-        key.strip_prefix(self.prefix.as_str())?.strip_prefix("/param/")
+        key.strip_prefix(self.prefix.as_str())?
+            .strip_prefix("/param/")
     }
 
     /// `imps/<NAME>/params`: a query answers every parameter with its value and range.

@@ -35,11 +35,7 @@ pub fn config(opts: &SessionOptions) -> Result<Config, String> {
     };
     set(&mut c, "mode", "\"peer\"")?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
-    set(
-        &mut c,
-        "listen/endpoints",
-        &list(&opts.listen_endpoints()),
-    )?;
+    set(&mut c, "listen/endpoints", &list(&opts.listen_endpoints()))?;
     set(&mut c, "connect/endpoints", &list(&opts.connect))?;
     Ok(c)
 }

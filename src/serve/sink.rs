@@ -46,8 +46,7 @@ impl ZenohSink {
             .iter()
             .map(|(k, v)| (k.clone(), serde_json::json!(v)))
             .collect();
-        serde_json::json!({ "step": frame.step, "time": frame.time, "params": params })
-            .to_string()
+        serde_json::json!({ "step": frame.step, "time": frame.time, "params": params }).to_string()
     }
 }
 

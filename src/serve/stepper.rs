@@ -216,7 +216,10 @@ impl Server<'_> {
                     .wait();
             }
             Command::StepQuery(q) => {
-                let payload = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+                let payload = q
+                    .payload()
+                    .map(|p| p.to_bytes().into_owned())
+                    .unwrap_or_default();
                 match self.check_step(&payload) {
                     Ok(n) => self.requests.push_back(StepRequest {
                         remaining: n,
@@ -454,7 +457,12 @@ fn serve_dim<const D: usize>(
     drop(tx);
     let mut srv = Server {
         keys: keys.clone(),
-        scheduled: scene.case.schedule.iter().map(|s| s.param.clone()).collect(),
+        scheduled: scene
+            .case
+            .schedule
+            .iter()
+            .map(|s| s.param.clone())
+            .collect(),
         lockstep: opts.lockstep,
         interval,
         limit: opts.steps,
