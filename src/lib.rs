@@ -19,4 +19,5 @@ pub mod rng;
 pub mod run;
 pub mod scene;
 pub mod schedule;
+pub mod serve;
 pub mod wall_driver;
