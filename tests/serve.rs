@@ -361,6 +361,9 @@ fn bad_input_is_rejected_and_the_run_continues() {
         .wait()
         .unwrap();
     assert!(error_reason(&errors).contains("not UTF-8"));
+    // A delete is no value.
+    s.delete("imps/bad/param/radius").wait().unwrap();
+    assert!(error_reason(&errors).contains("delete"));
     // A malformed step query gets an error reply as well.
     let e = query(&s, "imps/bad/step".into(), "1.5").unwrap_err();
     assert!(
@@ -375,7 +378,7 @@ fn bad_input_is_rejected_and_the_run_continues() {
     let r = query(&s, "imps/bad/step".into(), "3").unwrap();
     assert_eq!(r["step"], 5);
     assert_eq!(r["stats"]["params"]["radius"], 0.153);
-    assert_eq!(r["stats"]["rejected"], 13);
+    assert_eq!(r["stats"]["rejected"], 14);
     assert!(errors.try_recv().is_err());
     s.close().wait().unwrap();
 }
