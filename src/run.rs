@@ -8,7 +8,7 @@ use crate::boundary::{
 };
 use crate::geometry::{Aabb, Vector, Wall};
 use crate::io::csv::FinalCsv;
-use crate::io::summary::{PrecomputeSummary, Summary, SummaryJson};
+use crate::io::summary::{PrecomputeSummary, RunFacts, StepTally, Summary, SummaryJson};
 use crate::io::{Frame, Sink};
 use crate::mps::wall_terms::wall_distance;
 use crate::mps::{Particles, Settings, Simulation, StepError, WallModelKind};
@@ -191,13 +191,11 @@ pub fn run_simulation<const D: usize>(
     } else {
         None
     };
-    let (mut it_sum, mut it_max, mut res_sum, mut res_max, mut unconverged) =
-        (0usize, 0, 0.0, 0.0f64, 0);
+    let mut tally = StepTally::default();
     let t0 = Instant::now();
     // A failed step ends the loop; the sinks still get the summary (with the error) and the
     // last state, so a diverged run leaves its evidence behind.
     let mut failure: Option<RunError> = None;
-    let mut done = 0;
     for k in 0..steps {
         match driver.before_step(&mut sim) {
             Ok(Some(update)) => {
@@ -218,14 +216,7 @@ pub fn run_simulation<const D: usize>(
                 break;
             }
         };
-        done += 1;
-        it_sum += st.ppe_iterations;
-        it_max = it_max.max(st.ppe_iterations);
-        res_sum += st.ppe_residual;
-        res_max = res_max.max(st.ppe_residual);
-        if !st.ppe_converged {
-            unconverged += 1;
-        }
+        tally.add(&st);
         if k_avg > 0 && k + k_avg >= steps {
             for (s, p) in p_sum.iter_mut().zip(&sim.particles().pressure) {
                 *s += p;
@@ -258,50 +249,18 @@ pub fn run_simulation<const D: usize>(
     }
     let avg: Option<Vec<f64>> =
         (k_avg > 0 && failure.is_none()).then(|| p_sum.iter().map(|s| s / k_avg as f64).collect());
-    let steps = done;
-    let mut speeds: Vec<f64> = sim.particles().velocity.iter().map(|v| v.norm()).collect();
-    speeds.sort_by(|a, b| a.total_cmp(b));
-    let median_speed = if speeds.is_empty() {
-        0.0
-    } else {
-        speeds[speeds.len() / 2]
-    };
-    let c = sim.constants();
-    let s = sim.settings();
-    let summary = Summary {
-        case: scene.name.clone(),
-        dimension: D,
-        steps,
-        particles: n,
-        simulated_time: sim.time(),
-        wall_seconds,
-        seconds_per_phase: sim
-            .timers()
-            .entries()
-            .iter()
-            .map(|(k, v)| (k.to_string(), *v))
-            .collect(),
-        us_per_particle_step: wall_seconds * 1e6 / (n.max(1) * steps.max(1)) as f64,
-        ppe_iterations_mean: it_sum as f64 / steps.max(1) as f64,
-        ppe_iterations_max: it_max,
-        ppe_residual_mean: res_sum / steps.max(1) as f64,
-        ppe_residual_max: res_max,
-        ppe_unconverged_steps: unconverged,
-        max_speed: speeds.last().copied().unwrap_or(0.0),
-        median_speed,
-        escaped: sim.escaped(),
-        non_finite: sim.non_finite(),
-        effects: s.effects.names().iter().map(|e| e.to_string()).collect(),
-        wall_model: s.wall_model.name().to_string(),
-        n0: c.n0,
-        lambda: c.lambda,
-        sound_speed: s.sound_speed,
-        dt: s.dt,
-        free_surface: s.free_surface.name().to_string(),
-        precompute: precompute.map(|p| p.summary),
-        wall_updates: driver.is_scheduled().then(|| driver.stats.clone()),
-        error: failure.as_ref().map(|e| e.to_string()),
-    };
+    let summary = Summary::of(
+        &sim,
+        &tally,
+        RunFacts {
+            case: scene.name.clone(),
+            wall_seconds,
+            step_seconds: wall_seconds,
+            precompute: precompute.map(|p| p.summary),
+            wall_updates: driver.is_scheduled().then(|| driver.stats.clone()),
+            error: failure.as_ref().map(|e| e.to_string()),
+        },
+    );
     let frame = Frame {
         step: sim.step_count(),
         time: sim.time(),

@@ -1,6 +1,8 @@
 //! `summary.json`: what ran, how long each phase took, and the run's health figures.
 
 use super::{Frame, Sink};
+use crate::geometry::ImplicitField;
+use crate::mps::{Simulation, StepStats};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -55,6 +57,90 @@ pub struct PrecomputeSummary {
     pub grid_nodes: usize,
     pub dummy_seconds: f64,
     pub grid_seconds: f64,
+}
+
+/// The PPE figures of a run, accumulated step by step.
+#[derive(Clone, Debug, Default)]
+pub struct StepTally {
+    pub steps: usize,
+    iterations_sum: usize,
+    iterations_max: usize,
+    residual_sum: f64,
+    residual_max: f64,
+    unconverged: usize,
+}
+
+impl StepTally {
+    pub fn add(&mut self, st: &StepStats) {
+        self.steps += 1;
+        self.iterations_sum += st.ppe_iterations;
+        self.iterations_max = self.iterations_max.max(st.ppe_iterations);
+        self.residual_sum += st.ppe_residual;
+        self.residual_max = self.residual_max.max(st.ppe_residual);
+        self.unconverged += usize::from(!st.ppe_converged);
+    }
+}
+
+/// What a run's summary takes besides the simulation and its tally.
+pub struct RunFacts {
+    pub case: String,
+    /// Seconds of the whole loop, and of the stepping alone (for `us_per_particle_step`).
+    pub wall_seconds: f64,
+    pub step_seconds: f64,
+    pub precompute: Option<PrecomputeSummary>,
+    pub wall_updates: Option<crate::wall_driver::WallUpdateStats>,
+    pub error: Option<String>,
+}
+
+impl Summary {
+    /// The summary of a run of `sim` (one front end's loop: `imps run`, `imps serve`).
+    pub fn of<const D: usize, F: ImplicitField<D>>(
+        sim: &Simulation<D, F>,
+        tally: &StepTally,
+        facts: RunFacts,
+    ) -> Self {
+        let n = sim.particles().len();
+        let steps = tally.steps;
+        let mut speeds: Vec<f64> = sim.particles().velocity.iter().map(|v| v.norm()).collect();
+        speeds.sort_by(|a, b| a.total_cmp(b));
+        let c = sim.constants();
+        let s = sim.settings();
+        let per_step = |v: f64| v / steps.max(1) as f64;
+        Summary {
+            case: facts.case,
+            dimension: D,
+            steps,
+            particles: n,
+            simulated_time: sim.time(),
+            wall_seconds: facts.wall_seconds,
+            seconds_per_phase: sim
+                .timers()
+                .entries()
+                .iter()
+                .map(|(k, v)| (k.to_string(), *v))
+                .collect(),
+            us_per_particle_step: facts.step_seconds * 1e6 / (n.max(1) * steps.max(1)) as f64,
+            ppe_iterations_mean: per_step(tally.iterations_sum as f64),
+            ppe_iterations_max: tally.iterations_max,
+            ppe_residual_mean: per_step(tally.residual_sum),
+            ppe_residual_max: tally.residual_max,
+            ppe_unconverged_steps: tally.unconverged,
+            max_speed: speeds.last().copied().unwrap_or(0.0),
+            median_speed: speeds.get(speeds.len() / 2).copied().unwrap_or(0.0),
+            escaped: sim.escaped(),
+            non_finite: sim.non_finite(),
+            effects: s.effects.names().iter().map(|e| e.to_string()).collect(),
+            wall_model: s.wall_model.name().to_string(),
+            n0: c.n0,
+            lambda: c.lambda,
+            sound_speed: s.sound_speed,
+            dt: s.dt,
+            free_surface: s.free_surface.name().to_string(),
+            precompute: facts.precompute,
+            wall_updates: facts.wall_updates,
+            error: facts.error,
+        }
+    }
 }
 
 pub struct SummaryJson {

@@ -14,7 +14,7 @@ use super::keys::KeySpace;
 use super::session::{config, SessionOptions};
 use super::sink::ZenohSink;
 use crate::geometry::{ParamError, Wall};
-use crate::io::summary::Summary;
+use crate::io::summary::{RunFacts, StepTally, Summary};
 use crate::io::{Frame, Sink};
 use crate::mps::{Simulation, StepError, StepStats};
 use crate::run::{build_simulation, wall_driver};
@@ -495,8 +495,7 @@ fn serve_dim<const D: usize>(
             0.0
         }
     };
-    let (mut it_sum, mut it_max, mut res_sum, mut res_max, mut unconverged) =
-        (0usize, 0usize, 0.0, 0.0f64, 0usize);
+    let mut tally = StepTally::default();
     let t_run = Instant::now();
     loop {
         if srv.steps_left() == Some(0) {
@@ -552,11 +551,7 @@ fn serve_dim<const D: usize>(
         srv.last_step_seconds = t0.elapsed().as_secs_f64();
         srv.step_seconds += srv.last_step_seconds;
         srv.steps_done += 1;
-        it_sum += st.ppe_iterations;
-        it_max = it_max.max(st.ppe_iterations);
-        res_sum += st.ppe_residual;
-        res_max = res_max.max(st.ppe_residual);
-        unconverged += usize::from(!st.ppe_converged);
+        tally.add(&st);
         let mut request_done = false;
         if let Some(r) = srv.requests.front_mut() {
             r.remaining -= 1;
@@ -605,49 +600,19 @@ fn serve_dim<const D: usize>(
         let key = srv.keys.step();
         srv.reject(&key, &[], "the run ended (--steps limit)", r.query.as_ref());
     }
-    let n = sim.particles().len();
     let steps = srv.steps_done;
-    let c = sim.constants();
-    let s = sim.settings();
-    let run = Summary {
-        case: scene.name.clone(),
-        dimension: D,
-        steps,
-        particles: n,
-        simulated_time: sim.time(),
-        wall_seconds,
-        seconds_per_phase: sim
-            .timers()
-            .entries()
-            .iter()
-            .map(|(k, v)| (k.to_string(), *v))
-            .collect(),
-        us_per_particle_step: srv.step_seconds * 1e6 / (n.max(1) * steps.max(1)) as f64,
-        ppe_iterations_mean: it_sum as f64 / steps.max(1) as f64,
-        ppe_iterations_max: it_max,
-        ppe_residual_mean: res_sum / steps.max(1) as f64,
-        ppe_residual_max: res_max,
-        ppe_unconverged_steps: unconverged,
-        max_speed: sim
-            .particles()
-            .velocity
-            .iter()
-            .map(|v| v.norm())
-            .fold(0.0, f64::max),
-        median_speed: 0.0,
-        escaped: sim.escaped(),
-        non_finite: sim.non_finite(),
-        effects: s.effects.names().iter().map(|e| e.to_string()).collect(),
-        wall_model: s.wall_model.name().to_string(),
-        n0: c.n0,
-        lambda: c.lambda,
-        sound_speed: s.sound_speed,
-        dt: s.dt,
-        free_surface: s.free_surface.name().to_string(),
-        precompute: pre.map(|p| p.summary),
-        wall_updates: Some(driver.stats.clone()),
-        error: None,
-    };
+    let run = Summary::of(
+        &sim,
+        &tally,
+        RunFacts {
+            case: scene.name.clone(),
+            wall_seconds,
+            step_seconds: srv.step_seconds,
+            precompute: pre.map(|p| p.summary),
+            wall_updates: Some(driver.stats.clone()),
+            error: None,
+        },
+    );
     let frame = Frame {
         step: sim.step_count(),
         time: sim.time(),
