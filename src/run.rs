@@ -223,12 +223,7 @@ pub fn run_simulation<const D: usize>(
             }
         }
         if interval > 0 && st.step % interval == 0 && !sinks.is_empty() {
-            let frame = Frame {
-                step: st.step,
-                time: st.time,
-                particles: sim.particles(),
-                pressure_average: None,
-            };
+            let frame = Frame::of(&sim);
             for s in sinks.iter_mut() {
                 s.frame(&frame)?;
             }
@@ -283,6 +278,16 @@ pub fn run_simulation<const D: usize>(
 /// Build and run a scene of dimension `D` with the sinks `--out` asks for.
 pub fn run_dim<const D: usize>(scene: &Scene, opts: &RunOptions) -> Result<RunResult<D>, RunError> {
     let (sim, pre) = build_simulation::<D>(scene)?;
+    let mut sinks = out_sinks::<D>(scene, opts)?;
+    run_simulation(scene, sim, pre, opts, &mut sinks)
+}
+
+/// The sinks `--out DIR` asks for (`final.csv`, `summary.json`), after saving the case as
+/// `DIR/case.toml`; none without `--out`.
+pub fn out_sinks<const D: usize>(
+    scene: &Scene,
+    opts: &RunOptions,
+) -> std::io::Result<Vec<Box<dyn Sink<D>>>> {
     let mut sinks: Vec<Box<dyn Sink<D>>> = Vec::new();
     if let Some(dir) = &opts.out {
         std::fs::create_dir_all(dir)?;
@@ -294,7 +299,7 @@ pub fn run_dim<const D: usize>(scene: &Scene, opts: &RunOptions) -> Result<RunRe
             path: dir.join("summary.json"),
         }));
     }
-    run_simulation(scene, sim, pre, opts, &mut sinks)
+    Ok(sinks)
 }
 
 /// Build and run a scene of either dimension; returns its summary.

@@ -17,8 +17,7 @@
 //! [`default_data_dir`]).
 
 use crate::geometry::Vector;
-use crate::io::csv::FinalCsv;
-use crate::io::summary::{Summary, SummaryJson};
+use crate::io::summary::Summary;
 use crate::io::{Frame, Sink};
 use crate::run::{build_simulation, run_simulation, RunError, RunOptions};
 use crate::scene::Scene;
@@ -457,16 +456,7 @@ fn run_dim<const D: usize>(
     tracker.record(sim.step_count(), sim.time(), &sim.particles().position);
     let curve = tracker.curve();
     let mut sinks: Vec<Box<dyn Sink<D>>> = vec![Box::new(tracker)];
-    if let Some(dir) = &opts.out {
-        std::fs::create_dir_all(dir)?;
-        std::fs::write(dir.join("case.toml"), &scene.text)?;
-        sinks.push(Box::new(FinalCsv {
-            path: dir.join("final.csv"),
-        }));
-        sinks.push(Box::new(SummaryJson {
-            path: dir.join("summary.json"),
-        }));
-    }
+    sinks.extend(crate::run::out_sinks::<D>(scene, opts)?);
     let res = run_simulation(scene, sim, pre, opts, &mut sinks)?;
     drop(sinks);
     let curve = Rc::try_unwrap(curve)

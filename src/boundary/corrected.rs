@@ -50,11 +50,31 @@ pub struct CorrectionGrid<const D: usize> {
 /// What computing a node needs besides the wall.
 struct NodeContext<'a, const D: usize> {
     table: &'a FlatWallTable,
-    dummies: &'a PointGrid<D>,
+    dummies: PointGrid<D>,
     band: CorrectionBand,
     calibration: &'a FlatCalibration,
     width: f64,
     l: f64,
+}
+
+impl<'a, const D: usize> NodeContext<'a, D> {
+    fn new(
+        table: &'a FlatWallTable,
+        dummies: &[Vector<D>],
+        band: CorrectionBand,
+        calibration: &'a FlatCalibration,
+        width: f64,
+        l: f64,
+    ) -> Self {
+        Self {
+            table,
+            dummies: PointGrid::new(dummies, table.re()),
+            band,
+            calibration,
+            width,
+            l,
+        }
+    }
 }
 
 impl<const D: usize> CorrectionGrid<D> {
@@ -90,14 +110,7 @@ impl<const D: usize> CorrectionGrid<D> {
             node_distance: vec![f64::INFINITY; total],
         };
         let all: Vec<usize> = (0..total).collect();
-        let ctx = NodeContext {
-            table,
-            dummies: &PointGrid::new(dummies, table.re()),
-            band,
-            calibration,
-            width,
-            l,
-        };
+        let ctx = NodeContext::new(table, dummies, band, calibration, width, l);
         grid.compute_nodes(wall, &distance, &ctx, &all);
         grid
     }
@@ -145,7 +158,7 @@ impl<const D: usize> CorrectionGrid<D> {
                 let xp = x + n * (dc - s);
                 let flat = ctx.table.mean_values(dc).times(&ctx.calibration.eval(dc));
                 let v = if flat.density > 0.0 {
-                    lateral_mean_sums(ctx.dummies, distance, &xp, &n, ctx.width, ctx.l, re)
+                    lateral_mean_sums(&ctx.dummies, distance, &xp, &n, ctx.width, ctx.l, re)
                         .ratio(&flat)
                 } else {
                     FlatWallValues::ones()
@@ -212,14 +225,7 @@ impl<const D: usize> CorrectionGrid<D> {
         let ids: Vec<usize> = (0..self.values.len())
             .filter(|&idx| region.contains(&self.node(idx)))
             .collect();
-        let ctx = NodeContext {
-            table,
-            dummies: &PointGrid::new(dummies, table.re()),
-            band,
-            calibration,
-            width,
-            l,
-        };
+        let ctx = NodeContext::new(table, dummies, band, calibration, width, l);
         self.compute_nodes(wall, &distance, &ctx, &ids);
         ids.len()
     }

@@ -16,6 +16,18 @@ pub struct Frame<'a, const D: usize> {
     pub pressure_average: Option<&'a [f64]>,
 }
 
+impl<'a, const D: usize> Frame<'a, D> {
+    /// The simulation's current state (no averaged pressure).
+    pub fn of<F: crate::geometry::ImplicitField<D>>(sim: &'a crate::mps::Simulation<D, F>) -> Self {
+        Frame {
+            step: sim.step_count(),
+            time: sim.time(),
+            particles: sim.particles(),
+            pressure_average: None,
+        }
+    }
+}
+
 /// A receiver of frames.
 pub trait Sink<const D: usize> {
     /// A frame every output interval.

@@ -560,12 +560,7 @@ fn serve_dim<const D: usize>(
         let on_interval = st.step % srv.interval == 0;
         if on_interval || request_done {
             let t = Instant::now();
-            let frame = Frame {
-                step: st.step,
-                time: st.time,
-                particles: sim.particles(),
-                pressure_average: None,
-            };
+            let frame = Frame::of(&sim);
             for s in sinks.iter_mut() {
                 s.frame(&frame)?;
             }
@@ -613,12 +608,7 @@ fn serve_dim<const D: usize>(
             error: None,
         },
     );
-    let frame = Frame {
-        step: sim.step_count(),
-        time: sim.time(),
-        particles: sim.particles(),
-        pressure_average: None,
-    };
+    let frame = Frame::of(&sim);
     for sink in sinks.iter_mut() {
         sink.finish(&frame, &run)?;
     }
