@@ -75,6 +75,10 @@ enum Command {
         /// Steps over which pressure is time-averaged.
         #[arg(long, value_name = "K", default_value_t = 100)]
         average_last: usize,
+        /// Also write `final.csv` and `summary.json` (as `imps run --out`) and
+        /// `near_wall.csv`, one row per near-wall particle with its error.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
     },
     /// Run a dam-break case and compare its surge front with the experiments (JSON):
     /// writes `front.csv` (`t,T,front,Z_over_L`), `report.json` and `front.png` into DIR.
@@ -250,6 +254,7 @@ fn main() -> ExitCode {
             steps,
             set,
             average_last,
+            out,
         } => {
             let scene = match load(&case, &set) {
                 Ok(s) => s,
@@ -258,7 +263,7 @@ fn main() -> ExitCode {
             let opts = RunOptions {
                 steps: steps.map(|s| s as usize),
                 average_last,
-                out: None,
+                out,
                 progress: true,
             };
             print_json(imps::analysis::run_hydrostatic(&scene, &opts))

@@ -49,6 +49,23 @@ pub struct RunResult<const D: usize> {
     pub summary: Summary,
     pub simulation: Simulation<D, Wall<D>>,
     pub pressure_average: Option<Vec<f64>>,
+    /// Each particle's height (its last coordinate) averaged over the same steps as
+    /// `pressure_average`: the analytic hydrostatic pressure `rho g (y_s - y)` is linear in
+    /// `y`, so its time average along a particle's path is taken at this height.
+    pub height_average: Option<Vec<f64>>,
+}
+
+impl<const D: usize> RunResult<D> {
+    /// The time averages, when the run kept them.
+    pub fn averages(&self) -> Option<crate::analysis::Averages<'_>> {
+        match (&self.pressure_average, &self.height_average) {
+            (Some(p), Some(y)) => Some(crate::analysis::Averages {
+                pressure: p,
+                height: y,
+            }),
+            _ => None,
+        }
+    }
 }
 
 /// Precomputation settings of a scene.
@@ -179,6 +196,7 @@ pub fn run_simulation<const D: usize>(
     let n = sim.particles().len();
     let k_avg = opts.average_last.min(steps);
     let mut p_sum = vec![0.0; if k_avg > 0 { n } else { 0 }];
+    let mut y_sum = p_sum.clone();
     let bar = if opts.progress {
         let pb = indicatif::ProgressBar::new(steps as u64);
         pb.set_style(
@@ -218,8 +236,12 @@ pub fn run_simulation<const D: usize>(
         };
         tally.add(&st);
         if k_avg > 0 && k + k_avg >= steps {
-            for (s, p) in p_sum.iter_mut().zip(&sim.particles().pressure) {
+            let parts = sim.particles();
+            for (s, p) in p_sum.iter_mut().zip(&parts.pressure) {
                 *s += p;
+            }
+            for (s, x) in y_sum.iter_mut().zip(&parts.position) {
+                *s += x[D - 1];
             }
         }
         if interval > 0 && st.step % interval == 0 && !sinks.is_empty() {
@@ -242,8 +264,11 @@ pub fn run_simulation<const D: usize>(
     if let Some(pb) = bar {
         pb.finish_and_clear();
     }
-    let avg: Option<Vec<f64>> =
-        (k_avg > 0 && failure.is_none()).then(|| p_sum.iter().map(|s| s / k_avg as f64).collect());
+    let mean = |sum: &[f64]| -> Option<Vec<f64>> {
+        (k_avg > 0 && failure.is_none()).then(|| sum.iter().map(|s| s / k_avg as f64).collect())
+    };
+    let avg = mean(&p_sum);
+    let height_average = mean(&y_sum);
     let summary = Summary::of(
         &sim,
         &tally,
@@ -272,6 +297,7 @@ pub fn run_simulation<const D: usize>(
         summary,
         simulation: sim,
         pressure_average: avg,
+        height_average,
     })
 }
 

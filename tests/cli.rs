@@ -369,3 +369,51 @@ fn a_diverged_run_leaves_its_summary_and_last_state() {
         1 + s["particles"].as_u64().unwrap()
     );
 }
+
+/// `imps hydrostatic --out DIR`: the JSON report on stdout and `near_wall.csv`, whose rows
+/// are the report's near-wall particles, with the averaged pressure compared at each
+/// particle's averaged height (not its last one).
+#[test]
+fn hydrostatic_writes_the_near_wall_rows_of_its_report() {
+    let out = tmp("hydrostatic");
+    let o = imps(&[
+        "hydrostatic",
+        "cases/hydrostatic_circle_tight.toml",
+        "--steps",
+        "400",
+        "--average-last",
+        "50",
+        "--set",
+        "wall.model=flat",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let h = &report["hydrostatic"];
+    let csv = std::fs::read_to_string(out.join("near_wall.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("x,y,h_avg,d,C,p_avg,p_analytic,error"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len() as u64, h["near_wall"].as_u64().unwrap());
+    let ys = h["surface_height"].as_f64().unwrap();
+    let scale = 1000.0 * 9.81 * h["depth"].as_f64().unwrap();
+    let mut s2 = 0.0;
+    for r in &rows {
+        let (y, h_avg, d, p_avg, exact, err) = (r[1], r[2], r[3], r[5], r[6], r[7]);
+        assert!(
+            d < 0.031 && y < ys - 0.031,
+            "row {r:?} is not near the wall"
+        );
+        assert!((exact - 1000.0 * 9.81 * (ys - h_avg)).abs() < 1e-6 * scale);
+        assert!((err - (p_avg - exact) / scale).abs() < 1e-9);
+        s2 += err * err;
+    }
+    let rms = (s2 / rows.len() as f64).sqrt();
+    assert!((rms - h["rms_averaged"].as_f64().unwrap()).abs() < 1e-9);
+    // The particles still move after 400 steps: averaged and last heights differ.
+    assert!(rows.iter().any(|r| (r[1] - r[2]).abs() > 1e-5));
+    assert!(out.join("final.csv").exists() && out.join("summary.json").exists());
+}

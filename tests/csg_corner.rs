@@ -13,12 +13,13 @@
 //!
 //! | model | near-wall RMS | within 2 re of the apex | mean C there |
 //! |---|---|---|---|
-//! | flat | 2.29 (2.11-2.54) | 2.62 (2.53-2.67) | 1 |
-//! | corrected | 2.97 (2.83-3.10) | 3.88 (3.31-4.22) | 1.11 (1.105-1.113) |
+//! | flat | 2.19 (2.00-2.46) | 2.61 (2.51-2.67) | 1 |
+//! | corrected | 2.47 (2.36-2.63) | 2.79 (2.21-3.26) | 1.11 (1.105-1.113) |
 //!
 //! The corrected model is *not* better here (worse on every lattice), so no ranking is
-//! asserted; the bounds below leave 0.4 points (whole wall) and 0.8 points (apex) over the
-//! worst lattice. Dropping the
+//! asserted; the bounds below were set on figures taken against the particles' final
+//! heights (corrected 2.97 / 3.88), 0.4 points (whole wall) and 0.8 points (apex) over
+//! that worst lattice. Dropping the
 //! mirrored gradient wall term (`wall.gradient = "push"`) raises the near-wall RMS to
 //! 13.7% and the apex's to 16%; the mirrored Laplacian term is within noise on this tank
 //! (`wall.laplacian = "none"`: 2.2% flat, 3.0% corrected), so these bounds do not see it.
@@ -66,7 +67,7 @@ fn run_case(case: &str, model: &str, average_last: usize) -> Outcome {
         ..RunOptions::default()
     };
     let res = run_dim::<2>(&scene_of(case, model), &opts).expect("run completes");
-    let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
+    let (report, _) = hydrostatic_report(&res.simulation, res.averages());
     eprintln!(
         "{case} {model}: near-wall RMS {:.2}% ({}), apex RMS {:.2}% ({}) at {:?}, C there {:.3}, median speed {:.4} m/s",
         100.0 * report.rms_averaged,
@@ -266,7 +267,7 @@ fn sixty_degree_wedge_corrected_model_stays_stable() {
         }
         Err(e) => panic!("flat: {e}"),
         Ok(res) => {
-            let (fr, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
+            let (fr, _) = hydrostatic_report(&res.simulation, res.averages());
             let s = &res.summary;
             let unstable = s.escaped > 0 || s.non_finite > 0 || s.median_speed > 0.05 * v_ref;
             assert!(

@@ -1,7 +1,8 @@
 //! The paper's hydrostatic test (Kanetsuki & Nakata, Sec. 4) and its tight variant, with
 //! both wall models: stability over the full 5000 steps, and the near-wall pressure against
-//! `rho g (y_s - y)` (time-averaged over the last 100 steps) on particles within `re` of
-//! the wall and deeper than `re`. Run in release mode (`cargo test --release`).
+//! `rho g (y_s - y)` (time-averaged over the last 100 steps, at each particle's
+//! time-averaged height) on particles within `re` of the wall and deeper than `re`. Run in
+//! release mode (`cargo test --release`).
 
 use imps::analysis::{hydrostatic_report, HydrostaticReport};
 use imps::run::{run_dim, RunOptions};
@@ -18,12 +19,14 @@ struct Outcome {
 /// Print a run's figures (shown with `--nocapture`; the note quotes them).
 fn describe(label: &str, report: &HydrostaticReport, median_speed: f64) {
     eprintln!(
-        "{label}: near-wall RMS {:.2}% avg / {:.2}% inst of rho g H, bias {:.2}%, close {}/{}, median speed {:.4} m/s, C {:.3}",
+        "{label}: near-wall RMS {:.2}% avg / {:.2}% inst of rho g H, bias {:.2}%, close {}/{}, nearest neighbour {:.3} +- {:.3} l, median speed {:.4} m/s, C {:.3}",
         100.0 * report.rms_averaged,
         100.0 * report.rms_instantaneous,
         100.0 * report.bias_averaged,
         report.close_count,
         report.near_wall,
+        report.mean_nn_near_wall,
+        report.std_nn_near_wall,
         median_speed,
         report.correction_mean
     );
@@ -42,7 +45,7 @@ fn run_with(case: &str, model: &str, extra: &[(&str, &str)]) -> Outcome {
         ..RunOptions::default()
     };
     let res = run_dim::<2>(&scene, &opts).expect("run completes");
-    let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
+    let (report, _) = hydrostatic_report(&res.simulation, res.averages());
     describe(
         &format!("{case} {model} {extra:?}"),
         &report,
@@ -93,50 +96,49 @@ fn check_case(case: &str) -> (Outcome, Outcome) {
     (flat, corrected)
 }
 
-/// On the paper's circle (r = 40 l) both models sit at the bulk's noise floor: the
-/// corrected one must be as good as the flat one within that noise (one run's RMS moves by
-/// about 0.3 points of a percent under small perturbations of the start).
+/// The paper's claim on its own case (r = 40 l): the corrected model follows the analytic
+/// line more closely than the flat one. The flat model's first layer (d < 1.5 l) is
+/// under-pressured: the flat table misses the wall density the curved wall adds (C = 1.04
+/// at d = l). Over eight starts (four lattices, two PPE preconditioners) the corrected
+/// model is ahead on every one (docs/method.md); this is the default lattice.
 #[test]
-fn paper_case_both_models_follow_the_analytic_line() {
+fn paper_case_corrected_model_beats_flat() {
     let (flat, corrected) = check_case("cases/hydrostatic_circle.toml");
     assert!(
-        corrected.report.rms_averaged < flat.report.rms_averaged + 0.003,
+        corrected.report.rms_averaged < flat.report.rms_averaged,
         "corrected {:.2}% vs flat {:.2}%",
         100.0 * corrected.report.rms_averaged,
         100.0 * flat.report.rms_averaged
     );
 }
 
-/// On the tight circle (r = 15 l) both models follow the analytic line on two initial
-/// lattices, and the corrected one is within the run-to-run noise of the flat one. The
-/// paper's claim, corrected strictly below flat, is not asserted: over eight starts (two PPE
-/// preconditioners, four lattices each) the corrected model is ahead on average (1.09%
-/// against 1.34%) but not on every start, and on these two starts it is behind (measured:
-/// corrected 1.37% and 1.37%, flat 1.05% and 1.09%).
+/// The tight circle (r = 15 l, C = 1.075 at the bottom): the corrected model beats the flat
+/// one on each of two initial lattices. Neither model clusters near the wall with the
+/// mirrored wall terms (no near-wall particle has a neighbour closer than 0.8 l), so the
+/// spacing criterion can only be "no worse".
 #[test]
-fn tight_case_corrected_model_within_noise_of_flat() {
+fn tight_case_corrected_model_beats_flat() {
     let case = "cases/hydrostatic_circle_tight.toml";
     let (flat, corrected) = check_case(case);
     let offset = [("fluid.lattice_offset", "[0.7, 0.5]")];
     let flat2 = run_with(case, "flat", &offset);
     let corrected2 = run_with(case, "corrected", &offset);
-    let f = 0.5 * (flat.report.rms_averaged + flat2.report.rms_averaged);
-    let c = 0.5 * (corrected.report.rms_averaged + corrected2.report.rms_averaged);
-    assert!(
-        c < f + 0.004,
-        "corrected {:.2}% vs flat {:.2}% (mean of two lattices)",
-        100.0 * c,
-        100.0 * f
-    );
-    assert!(corrected2.report.rms_averaged < 0.03 && flat2.report.rms_averaged < 0.03);
-    // Near-wall spacing: no clustering in either model (nearest neighbour below 0.8 l),
-    // and the corrected model's mean nearest-neighbour spacing is no tighter.
-    assert!(corrected.report.close_count <= flat.report.close_count);
+    for (f, c) in [(&flat, &corrected), (&flat2, &corrected2)] {
+        assert!(
+            c.report.rms_averaged < f.report.rms_averaged,
+            "corrected {:.2}% vs flat {:.2}%",
+            100.0 * c.report.rms_averaged,
+            100.0 * f.report.rms_averaged
+        );
+        assert!(c.report.rms_averaged < 0.03);
+        assert!(c.report.close_count <= f.report.close_count);
+    }
 }
 
 /// The 3D counterpart, sized for the test suite (1000 of the case's steps): both models
 /// stay stable and follow `rho g (z_s - z)` near the wall, the corrected one more closely
-/// (over four initial lattices: 3.6% against 5.2% of `rho g R`, `tools/model_spread.sh`).
+/// (over four initial lattices: 3.2% against 4.9% of `rho g R`, better on each;
+/// `tools/model_spread.sh cases/hydrostatic_sphere.toml --steps 1000`).
 #[test]
 fn sphere_case_is_stable_and_the_corrected_model_beats_flat() {
     let mut rms = Vec::new();
@@ -152,7 +154,7 @@ fn sphere_case_is_stable_and_the_corrected_model_beats_flat() {
             ..RunOptions::default()
         };
         let res = run_dim::<3>(&scene, &opts).expect("run completes");
-        let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
+        let (report, _) = hydrostatic_report(&res.simulation, res.averages());
         describe(
             &format!("sphere {model}"),
             &report,

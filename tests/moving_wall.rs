@@ -100,9 +100,9 @@ fn pushed_water_stays_hydrostatic_at_the_depth_mass_conservation_gives() {
     let sc = scene(&[]);
     // Before the piston moves (it starts at 0.6 s = step 400).
     let start = run_dim::<2>(&sc, &opts(400)).unwrap();
-    let (r0, _) = hydrostatic_report(&start.simulation, start.pressure_average.as_deref());
+    let (r0, _) = hydrostatic_report(&start.simulation, start.averages());
     let end = run_dim::<2>(&sc, &opts(2400)).unwrap();
-    let (r1, _) = hydrostatic_report(&end.simulation, end.pressure_average.as_deref());
+    let (r1, _) = hydrostatic_report(&end.simulation, end.averages());
     let s = &end.summary;
     let up = s.wall_updates.as_ref().expect("wall updates reported");
     eprintln!(
@@ -131,9 +131,9 @@ fn pushed_water_stays_hydrostatic_at_the_depth_mass_conservation_gives() {
         (a1 / a0 - 1.0).abs() < 0.01,
         "fluid area {a0:.6} before, {a1:.6} after"
     );
-    // Measured 2.6% to 4.9% of rho g H near the walls (bulk 1.7% to 2.5%) in runs that
-    // differ only by round-off; a missing wall term gives 13% and more.
-    assert!(r1.rms_averaged < 0.06, "near-wall RMS {}", r1.rms_averaged);
+    // Measured 1.2% of rho g H near the walls (bulk 0.7%) against the analytic pressure at
+    // the time-averaged heights; a missing wall term gives 13% and more.
+    assert!(r1.rms_averaged < 0.03, "near-wall RMS {}", r1.rms_averaged);
     assert!(
         up.recomputes > 10,
         "the moving piston was recomputed {} times",

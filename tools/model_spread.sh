@@ -11,7 +11,10 @@ for model in flat corrected; do
   for off in "0.5, 0.5" "0.3, 0.5" "0.7, 0.5" "0.5, 0.3"; do
     dim=$(grep -E '^dimension' "$case_file" | grep -oE '[23]')
     [ "$dim" = 3 ] && off="$off, 0.5"
-    "$bin" hydrostatic "$case_file" --set wall.model=$model --set "fluid.lattice_offset=[$off]" "$@" 2>/dev/null |
-      python3 -c "import json,sys; r=json.load(sys.stdin); x=r['hydrostatic']; print('$model', '[$off]', '%.4f %.4f %.4f %d %.4f %.3f' % (x['rms_averaged'], x['rms_instantaneous'], x['bias_averaged'], x['close_count'], x['rms_bottom'], x['correction_bottom']))"
+    if out=$("$bin" hydrostatic "$case_file" --set wall.model=$model --set "fluid.lattice_offset=[$off]" "$@" 2>/dev/null); then
+      echo "$out" | python3 -c "import json,sys; r=json.load(sys.stdin); x=r['hydrostatic']; print('$model', '[$off]', '%.4f %.4f %.4f %d %.4f %.3f' % (x['rms_averaged'], x['rms_instantaneous'], x['bias_averaged'], x['close_count'], x['rms_bottom'], x['correction_bottom']))"
+    else
+      echo "$model [$off] failed (diverged or bad input)"
+    fi
   done
 done

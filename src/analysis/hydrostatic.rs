@@ -7,10 +7,20 @@ use crate::mps::Simulation;
 use crate::neighbors::NeighborList;
 use serde::Serialize;
 
+/// Per-particle time averages over the last steps of a run: pressure and height (the last
+/// coordinate). MPS pressure is noisy step to step, and the particles keep a slow jitter
+/// (a few mm over 100 steps): the averaged pressure is compared with the analytic pressure
+/// at the averaged height, the time average of `rho g (y_s - y)` along the particle's path.
+#[derive(Clone, Copy, Debug)]
+pub struct Averages<'a> {
+    pub pressure: &'a [f64],
+    pub height: &'a [f64],
+}
+
 /// Figures of a hydrostatic state.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct HydrostaticReport {
-    /// Free-surface height `y_s` fitted to the bulk: mean of `y + p_avg / (rho g)` over
+    /// Free-surface height `y_s` fitted to the bulk: mean of `y_avg + p_avg / (rho g)` over
     /// particles farther than `re` from the wall and deeper than `2 re`.
     pub surface_height: f64,
     /// Tank depth `H = y_s - y_bottom` (`y_bottom`: lowest wall point under the fluid).
@@ -20,7 +30,8 @@ pub struct HydrostaticReport {
     /// RMS of `p - rho g (y_s - y)` over them, as a fraction of `rho g H`
     /// (instantaneous pressure of the last step).
     pub rms_instantaneous: f64,
-    /// The same with the time-averaged pressure (when available).
+    /// The same with the time-averaged pressure against `rho g (y_s - y_avg)` at the
+    /// particle's time-averaged height (when the averages are available).
     pub rms_averaged: f64,
     /// Mean signed error (bias) of the averaged pressure, fraction of `rho g H`.
     pub bias_averaged: f64,
@@ -31,6 +42,8 @@ pub struct HydrostaticReport {
     pub close_fraction: f64,
     /// Mean nearest-neighbour distance of near-wall particles, in `l`.
     pub mean_nn_near_wall: f64,
+    /// Standard deviation of that distance, in `l`: how even the near-wall spacing is.
+    pub std_nn_near_wall: f64,
     /// Mean and standard deviation of the correction `C_i` over particles closer than
     /// `1.5 l` to the wall (1 for the flat model).
     pub correction_mean: f64,
@@ -63,7 +76,7 @@ pub struct PointFigures {
 /// `radius` of `point`.
 pub fn point_figures<const D: usize, F: ImplicitField<D>>(
     sim: &Simulation<D, F>,
-    p_avg: Option<&[f64]>,
+    avg: Option<Averages<'_>>,
     report: &HydrostaticReport,
     near: &[usize],
     point: &crate::geometry::Vector<D>,
@@ -72,7 +85,7 @@ pub fn point_figures<const D: usize, F: ImplicitField<D>>(
     let s = sim.settings();
     let g = s.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
     let parts = sim.particles();
-    let p = p_avg.unwrap_or(&parts.pressure);
+    let (p, y) = heights(sim, avg);
     let set: Vec<usize> = near
         .iter()
         .copied()
@@ -84,9 +97,7 @@ pub fn point_figures<const D: usize, F: ImplicitField<D>>(
     let scale = s.density * g * report.depth;
     let err: Vec<f64> = set
         .iter()
-        .map(|&i| {
-            (p[i] - s.density * g * (report.surface_height - parts.position[i][D - 1])) / scale
-        })
+        .map(|&i| (p[i] - s.density * g * (report.surface_height - y[i])) / scale)
         .collect();
     let k = set.len() as f64;
     PointFigures {
@@ -101,11 +112,31 @@ pub fn point_figures<const D: usize, F: ImplicitField<D>>(
     }
 }
 
+/// The pressure and height the averaged figures use: the time averages when given, else
+/// the last step's.
+fn heights<'a, const D: usize, F: ImplicitField<D>>(
+    sim: &'a Simulation<D, F>,
+    avg: Option<Averages<'a>>,
+) -> (&'a [f64], std::borrow::Cow<'a, [f64]>) {
+    match avg {
+        Some(a) => (a.pressure, a.height.into()),
+        None => (
+            &sim.particles().pressure,
+            sim.particles()
+                .position
+                .iter()
+                .map(|x| x[D - 1])
+                .collect::<Vec<_>>()
+                .into(),
+        ),
+    }
+}
+
 /// Indices of near-wall particles and the report for a simulation at rest, using the
-/// averaged pressure `p_avg` when given (else the last step's pressure).
+/// time averages when given (else the last step's pressure and positions).
 pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
     sim: &Simulation<D, F>,
-    p_avg: Option<&[f64]>,
+    avg: Option<Averages<'_>>,
 ) -> (HydrostaticReport, Vec<usize>) {
     let s = sim.settings();
     let (l, re, rho) = (s.spacing, s.re, s.density);
@@ -114,7 +145,7 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
     let parts = sim.particles();
     let n = parts.len();
     let p_inst = &parts.pressure;
-    let p_av = p_avg.unwrap_or(p_inst);
+    let (p_av, y_av) = heights(sim, avg);
     let dist: Vec<f64> = sim.wall_samples().iter().map(|w| w.distance).collect();
     let y: Vec<f64> = parts.position.iter().map(|x| x[up]).collect();
     let mut ys = y.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
@@ -128,7 +159,7 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
         }
         ys = bulk
             .iter()
-            .map(|&i| y[i] + p_av[i] / (rho * g))
+            .map(|&i| y_av[i] + p_av[i] / (rho * g))
             .sum::<f64>()
             / bulk.len() as f64;
     }
@@ -138,7 +169,7 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
     let depth = ys - y_bottom;
     let scale = rho * g * depth;
     let near: Vec<usize> = (0..n).filter(|&i| dist[i] < re && y[i] < ys - re).collect();
-    let rms = |p: &[f64], set: &[usize]| -> f64 {
+    let rms = |p: &[f64], y: &[f64], set: &[usize]| -> f64 {
         if set.is_empty() {
             return 0.0;
         }
@@ -152,7 +183,7 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
         0.0
     } else {
         near.iter()
-            .map(|&i| p_av[i] - rho * g * (ys - y[i]))
+            .map(|&i| p_av[i] - rho * g * (ys - y_av[i]))
             .sum::<f64>()
             / near.len() as f64
             / scale
@@ -167,6 +198,11 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
     };
     let nns: Vec<f64> = near.iter().map(|&i| nn(i)).collect();
     let close_count = nns.iter().filter(|&&d| d < 0.8 * l).count();
+    let mean_nn = if nns.is_empty() {
+        0.0
+    } else {
+        nns.iter().sum::<f64>() / nns.len() as f64 / l
+    };
     let first: Vec<f64> = (0..n)
         .filter(|&i| dist[i] < 1.5 * l)
         .map(|i| sim.wall_samples()[i].correction)
@@ -186,25 +222,26 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
         surface_height: ys,
         depth,
         near_wall: near.len(),
-        rms_instantaneous: rms(p_inst, &near),
-        rms_averaged: rms(p_av, &near),
+        rms_instantaneous: rms(p_inst, &y, &near),
+        rms_averaged: rms(p_av, &y_av, &near),
         bias_averaged: bias,
-        rms_bulk: rms(p_av, &bulk),
+        rms_bulk: rms(p_av, &y_av, &bulk),
         close_count,
         close_fraction: if near.is_empty() {
             0.0
         } else {
             close_count as f64 / near.len() as f64
         },
-        mean_nn_near_wall: if nns.is_empty() {
+        mean_nn_near_wall: mean_nn,
+        std_nn_near_wall: if nns.is_empty() {
             0.0
         } else {
-            nns.iter().sum::<f64>() / nns.len() as f64 / l
+            (nns.iter().map(|d| (d / l - mean_nn).powi(2)).sum::<f64>() / nns.len() as f64).sqrt()
         },
         ..HydrostaticReport::default()
     };
     if let Some(b) = bottom {
-        let f = point_figures(sim, p_avg, &report, &near, &b, 2.0 * re);
+        let f = point_figures(sim, avg, &report, &near, &b, 2.0 * re);
         report.bottom_point = b.iter().copied().collect();
         report.bottom_count = f.count;
         report.rms_bottom = f.rms;
@@ -212,6 +249,50 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
         report.correction_bottom = f.correction_mean;
     }
     (report, near)
+}
+
+/// `near_wall.csv`: one row per near-wall particle of the report, with columns the
+/// position, the time-averaged height `h_avg`, the wall distance `d` and correction `C`,
+/// the time-averaged pressure `p_avg`, the analytic `rho g (y_s - h_avg)` and the error as
+/// a fraction of `rho g H`.
+pub fn write_near_wall<const D: usize, F: ImplicitField<D>>(
+    path: &std::path::Path,
+    sim: &Simulation<D, F>,
+    avg: Option<Averages<'_>>,
+    report: &HydrostaticReport,
+    near: &[usize],
+) -> std::io::Result<()> {
+    use std::io::Write;
+    let s = sim.settings();
+    let g = s.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let scale = s.density * g * report.depth;
+    let (p, h) = heights(sim, avg);
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let axes = ["x", "y", "z"];
+    writeln!(
+        w,
+        "{},h_avg,d,C,p_avg,p_analytic,error",
+        axes[..D].join(",")
+    )?;
+    for &i in near {
+        let x = sim.particles().position[i];
+        let ws = &sim.wall_samples()[i];
+        let exact = s.density * g * (report.surface_height - h[i]);
+        for k in 0..D {
+            write!(w, "{},", x[k])?;
+        }
+        writeln!(
+            w,
+            "{},{},{},{},{},{}",
+            h[i],
+            ws.distance,
+            ws.correction,
+            p[i],
+            exact,
+            (p[i] - exact) / scale
+        )?;
+    }
+    w.flush()
 }
 
 /// Run a scene and report its hydrostatic figures together with the run summary.
@@ -224,7 +305,16 @@ pub fn run_hydrostatic(
         opts: &crate::run::RunOptions,
     ) -> Result<serde_json::Value, crate::run::RunError> {
         let res = crate::run::run_dim::<D>(scene, opts)?;
-        let (report, _) = hydrostatic_report(&res.simulation, res.pressure_average.as_deref());
+        let (report, near) = hydrostatic_report(&res.simulation, res.averages());
+        if let Some(dir) = &opts.out {
+            write_near_wall(
+                &dir.join("near_wall.csv"),
+                &res.simulation,
+                res.averages(),
+                &report,
+                &near,
+            )?;
+        }
         Ok(serde_json::json!({ "hydrostatic": report, "summary": res.summary }))
     }
     match scene.case.dimension {

@@ -5,4 +5,4 @@
 pub mod dam_break;
 pub mod hydrostatic;
 
-pub use hydrostatic::{hydrostatic_report, run_hydrostatic, HydrostaticReport};
+pub use hydrostatic::{hydrostatic_report, run_hydrostatic, Averages, HydrostaticReport};

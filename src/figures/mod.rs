@@ -37,6 +37,8 @@ pub struct ModelRun {
     pub positions: Vec<[f64; 2]>,
     pub pressure: Vec<f64>,
     pub pressure_average: Vec<f64>,
+    /// Heights averaged over the same steps as `pressure_average`.
+    pub height_average: Vec<f64>,
     pub near_wall: Vec<usize>,
     pub report: HydrostaticReport,
 }
@@ -88,13 +90,16 @@ fn model_run(scene: &Scene, model: &str, average: usize) -> Result<ModelRun, Run
     };
     let res = run_dim::<2>(&scene, &opts)?;
     let sim: &Simulation<2, Wall<2>> = &res.simulation;
-    let (report, near) = hydrostatic_report(sim, res.pressure_average.as_deref());
+    let (report, near) = hydrostatic_report(sim, res.averages());
     let p = sim.particles();
     Ok(ModelRun {
         label: model.to_string(),
         positions: p.position.iter().map(|x| [x[0], x[1]]).collect(),
         pressure: p.pressure.clone(),
         pressure_average: res.pressure_average.unwrap_or_else(|| p.pressure.clone()),
+        height_average: res
+            .height_average
+            .unwrap_or_else(|| p.position.iter().map(|x| x[1]).collect()),
         near_wall: near,
         report,
     })
@@ -291,12 +296,12 @@ fn draw_near_wall(path: &Path, scene: &Scene, runs: &[&ModelRun]) -> DrawResult<
         chart
             .draw_series(run.near_wall.iter().map(|&i| {
                 Circle::new(
-                    (ys - run.positions[i][1], run.pressure_average[i]),
+                    (ys - run.height_average[i], run.pressure_average[i]),
                     2,
                     BLUE.filled(),
                 )
             }))?
-            .label("time-averaged")
+            .label("time-averaged (at the averaged depth)")
             .legend(|(x, y)| Circle::new((x, y), 3, BLUE.filled()));
         chart
             .draw_series(LineSeries::new(
