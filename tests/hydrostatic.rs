@@ -110,6 +110,16 @@ fn paper_case_corrected_model_beats_flat() {
         100.0 * corrected.report.rms_averaged,
         100.0 * flat.report.rms_averaged
     );
+    // Spacing: neither model has near-wall particles closer than 0.8 l, but the flat
+    // model's first layers are squeezed towards the wall (mean nearest-neighbour distance
+    // 0.981-0.987 l over eight lattices, the corrected model 0.987-0.999 l, larger on each).
+    assert!(corrected.report.close_count <= flat.report.close_count);
+    assert!(
+        corrected.report.mean_nn_near_wall > flat.report.mean_nn_near_wall,
+        "near-wall nearest neighbour: corrected {:.3} l vs flat {:.3} l",
+        corrected.report.mean_nn_near_wall,
+        flat.report.mean_nn_near_wall
+    );
 }
 
 /// The tight circle (r = 15 l, C = 1.075 at the bottom): the corrected model beats the flat
