@@ -12,11 +12,17 @@ pub(crate) const CHUNK: usize = 2048;
 /// Column index type of a CSR view (`u32` halves the index traffic of the SpMV).
 pub(crate) trait ColIdx: Copy + Send + Sync {
     fn ix(self) -> usize;
+    /// The columns as `u32`, when they are (for the gathering SpMV kernel).
+    fn as_u32(cols: &[Self]) -> Option<&[u32]>;
 }
 impl ColIdx for usize {
     #[inline(always)]
     fn ix(self) -> usize {
         self
+    }
+    #[inline(always)]
+    fn as_u32(_: &[Self]) -> Option<&[u32]> {
+        None
     }
 }
 impl ColIdx for u32 {
@@ -24,14 +30,23 @@ impl ColIdx for u32 {
     fn ix(self) -> usize {
         self as usize
     }
+    #[inline(always)]
+    fn as_u32(cols: &[Self]) -> Option<&[u32]> {
+        Some(cols)
+    }
 }
 
 /// Borrowed CSR arrays used by the kernels.
+///
+/// `cols_checked` records that every column is below the row count (`row_ptr.len() - 1`)
+/// and below `i32::MAX`, which the gathering SpMV kernel relies on; only
+/// [`CsrView::with_u32_cols`] establishes it.
 #[derive(Clone, Copy)]
 pub(crate) struct CsrView<'a, C: ColIdx> {
-    pub row_ptr: &'a [usize],
-    pub col: &'a [C],
-    pub val: &'a [f64],
+    row_ptr: &'a [usize],
+    col: &'a [C],
+    val: &'a [f64],
+    cols_checked: bool,
 }
 
 impl<'a> CsrView<'a, usize> {
@@ -40,7 +55,27 @@ impl<'a> CsrView<'a, usize> {
             row_ptr: &a.row_ptr,
             col: &a.col,
             val: &a.val,
+            cols_checked: false,
         }
+    }
+}
+
+impl<'a> CsrView<'a, u32> {
+    /// A view of `a` with its columns converted to `u32` in `buf` (12 instead of 16 bytes
+    /// per entry in the SpMV). `None` when a column does not fit or is not below `a.n`.
+    pub(crate) fn with_u32_cols(a: &'a CsrMatrix, buf: &'a mut Vec<u32>) -> Option<Self> {
+        let limit = a.n.min(i32::MAX as usize);
+        if a.row_ptr.len() != a.n + 1 || a.col.iter().any(|&c| c >= limit) {
+            return None;
+        }
+        buf.clear();
+        buf.extend(a.col.iter().map(|&c| c as u32));
+        Some(Self {
+            row_ptr: &a.row_ptr,
+            col: &buf[..],
+            val: &a.val,
+            cols_checked: true,
+        })
     }
 }
 
@@ -204,10 +239,68 @@ fn row_dot<C: ColIdx>(cols: &[C], vals: &[f64], x: &[f64]) -> f64 {
 /// `y[i - first] = (A x)_i` for rows `first .. first + y.len()`.
 #[inline]
 fn spmv_rows<C: ColIdx>(a: CsrView<'_, C>, first: usize, x: &[f64], y: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(col) = C::as_u32(a.col) {
+        if a.cols_checked && x.len() + 1 == a.row_ptr.len() && std::is_x86_feature_detected!("avx2")
+        {
+            // SAFETY: AVX2 is available, and every column is below `row_ptr.len() - 1`
+            // (`cols_checked`), which is `x.len()`, and below `i32::MAX`.
+            unsafe { avx2::spmv_rows(a.row_ptr, col, a.val, first, x, y) };
+            return;
+        }
+    }
     let rp = &a.row_ptr[first..first + y.len() + 1];
     for (i, yi) in y.iter_mut().enumerate() {
         let (s, e) = (rp[i], rp[i + 1]);
         *yi = row_dot(&a.col[s..e], &a.val[s..e], x);
+    }
+}
+
+/// The SpMV with AVX2 gathers: the 4-wide accumulator holds `row_dot`'s four partial sums
+/// (lane `k` takes the entries `k, k + 4, ...`; products and sums rounded separately, no
+/// FMA), the remainder goes to lane 0 and the lanes are added as `(0 + 1) + (2 + 3)`, so
+/// the result is bit-identical to the portable kernel, only without the bounds checks on
+/// `x` and with one gather per 4 entries.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    /// `y[i - first] = (A x)_i` for rows `first .. first + y.len()`.
+    ///
+    /// # Safety
+    /// The CPU supports AVX2, and every `col[k] < x.len() <= i32::MAX`.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn spmv_rows(
+        row_ptr: &[usize],
+        col: &[u32],
+        val: &[f64],
+        first: usize,
+        x: &[f64],
+        y: &mut [f64],
+    ) {
+        let rp = &row_ptr[first..first + y.len() + 1];
+        for (i, yi) in y.iter_mut().enumerate() {
+            let (s, e) = (rp[i], rp[i + 1]);
+            let mut cc = col[s..e].chunks_exact(4);
+            let mut vc = val[s..e].chunks_exact(4);
+            let mut acc = _mm256_setzero_pd();
+            for (c, v) in (&mut cc).zip(&mut vc) {
+                // SAFETY: `c` and `v` hold 4 entries each; the gathered indices are in
+                // bounds of `x` by the caller's contract.
+                unsafe {
+                    let idx = _mm_loadu_si128(c.as_ptr().cast());
+                    let xv = _mm256_i32gather_pd::<8>(x.as_ptr(), idx);
+                    acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_loadu_pd(v.as_ptr()), xv));
+                }
+            }
+            let mut lanes = [0.0f64; 4];
+            // SAFETY: `lanes` holds 4 doubles.
+            unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), acc) };
+            for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
+                lanes[0] += v * x[c as usize];
+            }
+            *yi = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+        }
     }
 }
 

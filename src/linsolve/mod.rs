@@ -217,21 +217,16 @@ impl PpeSolver {
                     converged: true,
                 })
             }
-            Method::Cg if n <= u32::MAX as usize => {
+            Method::Cg => {
                 // 32-bit column indices: 12 instead of 16 bytes per entry in the SpMV
                 let mut col32 = std::mem::take(&mut self.col32);
-                col32.clear();
-                col32.extend(a.col.iter().map(|&c| c as u32));
-                let view = CsrView {
-                    row_ptr: &a.row_ptr,
-                    col: &col32[..],
-                    val: &a.val,
+                let res = match CsrView::with_u32_cols(a, &mut col32) {
+                    Some(view) => self.pcg(a, view, b, x, params, bnorm, parallel),
+                    None => self.pcg(a, CsrView::of(a), b, x, params, bnorm, parallel),
                 };
-                let res = self.pcg(a, view, b, x, params, bnorm, parallel);
                 self.col32 = col32;
                 res
             }
-            Method::Cg => self.pcg(a, CsrView::of(a), b, x, params, bnorm, parallel),
         }
     }
 
