@@ -31,9 +31,21 @@ pub trait ImplicitField<const D: usize>: Sync {
     /// `x <- x - f grad f / |grad f|^2` (SPEC, precomputation step 1). Returns `None` when
     /// the iteration does not reach `|f| / |grad f| < tol` within `max_iter` steps.
     fn project(&self, x: &Vector<D>, tol: f64, max_iter: usize) -> Option<Vector<D>> {
+        self.project_from(x, self.eval(x), tol, max_iter)
+    }
+
+    /// [`ImplicitField::project`] when `at_x = self.eval(x)` is already known (saves
+    /// that evaluation; the result is the same).
+    fn project_from(
+        &self,
+        x: &Vector<D>,
+        at_x: (f64, Vector<D>),
+        tol: f64,
+        max_iter: usize,
+    ) -> Option<Vector<D>> {
         let mut p = *x;
-        for _ in 0..max_iter {
-            let (f, g) = self.eval(&p);
+        for k in 0..max_iter {
+            let (f, g) = if k == 0 { at_x } else { self.eval(&p) };
             let g2 = g.norm_squared();
             if g2 == 0.0 || !g2.is_finite() {
                 return None;
@@ -43,7 +55,7 @@ pub trait ImplicitField<const D: usize>: Sync {
             }
             p -= g * (f / g2);
         }
-        let (f, g) = self.eval(&p);
+        let (f, g) = if max_iter == 0 { at_x } else { self.eval(&p) };
         (f.abs() / g.norm() < tol).then_some(p)
     }
 }

@@ -55,7 +55,7 @@ pub fn wall_distance<const D: usize, F: ImplicitField<D>>(
     let first = f / norm;
     match estimate {
         DistanceEstimate::FirstOrder => (first, n),
-        DistanceEstimate::Projected => match wall.project(x, tol, 30) {
+        DistanceEstimate::Projected => match wall.project_from(x, (f, g), tol, 30) {
             Some(p) => ((x - p).norm().copysign(f), n),
             None => (first, n),
         },
