@@ -14,14 +14,15 @@ use crate::kernel::weight;
 use crate::neighbors::NeighborList;
 use rayon::prelude::*;
 
-/// Pairs `(i, j)` with `|x_j - x_i|^2 < re^2` (up to a few ulps more) and
-/// `w(|x_j - x_i|)`.
+/// Pairs `(i, j)` with `|x_j - x_i|^2 < re^2` (up to a few ulps more), their squared
+/// distances `|x_j - x_i|^2` and weights `w(|x_j - x_i|)`.
 #[derive(Clone, Debug, Default)]
 pub struct NearPairs {
     start: Vec<usize>,
     len: Vec<u32>,
     index: Vec<u32>,
     weight: Vec<f64>,
+    dist2: Vec<f64>,
 }
 
 /// Split `data` into the consecutive rows `start[i]..start[i + 1]`.
@@ -52,18 +53,21 @@ impl NearPairs {
         let total = nl.index.len();
         self.index.resize(total, 0);
         self.weight.resize(total, 0.0);
+        self.dist2.resize(total, 0.0);
         // Slightly above `re^2`, so that the set also holds every pair with
         // `w(sqrt(r2)) > 0` (the density and PPE test) and not only the pairs with
         // `r2 < re^2` (the gradient test, which its users re-apply).
         let re2 = re * re * (1.0 + 8.0 * f64::EPSILON);
         let idx_rows = split_rows(&mut self.index, &self.start);
         let w_rows = split_rows(&mut self.weight, &self.start);
+        let d_rows = split_rows(&mut self.dist2, &self.start);
         idx_rows
             .into_par_iter()
             .zip(w_rows)
+            .zip(d_rows)
             .zip(self.len.par_iter_mut())
             .enumerate()
-            .for_each(|(i, ((ir, wr), len))| {
+            .for_each(|(i, (((ir, wr), dr), len))| {
                 let xi = pos[i];
                 let mut k = 0;
                 for &j in nl.of(i) {
@@ -71,6 +75,7 @@ impl NearPairs {
                     if r2 < re2 {
                         ir[k] = j;
                         wr[k] = weight(r2.sqrt(), re);
+                        dr[k] = r2;
                         k += 1;
                     }
                 }
@@ -85,5 +90,14 @@ impl NearPairs {
         let s = self.start[i];
         let e = s + self.len[i] as usize;
         (&self.index[s..e], &self.weight[s..e])
+    }
+
+    /// Neighbours of `i` within `re`, their weights and their squared distances
+    /// `|x_j - x_i|^2` (computed as `(x_j - x_i).norm_squared()`).
+    #[inline]
+    pub fn with_dist2(&self, i: usize) -> (&[u32], &[f64], &[f64]) {
+        let s = self.start[i];
+        let e = s + self.len[i] as usize;
+        (&self.index[s..e], &self.weight[s..e], &self.dist2[s..e])
     }
 }

@@ -103,7 +103,6 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     particle_of_row: Vec<u32>,
     solver: PpeSolver,
     scratch: Vec<Vector<D>>,
-    min_pressure: Vec<f64>,
     /// Per particle: the wall's normal velocity `u_w . n` during the next step (empty while
     /// the wall is at rest), from [`Simulation::move_wall`].
     wall_speed: Vec<f64>,
@@ -157,7 +156,6 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             particle_of_row: Vec::new(),
             solver: PpeSolver::new(),
             scratch: vec![Vector::<D>::zeros(); n],
-            min_pressure: vec![0.0; n],
             step: 0,
             time: 0.0,
             timers: PhaseTimers::default(),
@@ -388,7 +386,20 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     }
 
     /// Advance one time step.
-    pub fn step(&mut self) -> Result<StepStats, StepError> {
+    ///
+    /// The step runs on a rayon worker thread (in place when called from one), so its
+    /// dozen or so parallel loops start on the pool directly: called from another thread,
+    /// each loop would hand its work to the pool and block until done, two context
+    /// switches per loop.
+    pub fn step(&mut self) -> Result<StepStats, StepError>
+    where
+        F: Send,
+    {
+        rayon::scope(|_| self.advance())
+    }
+
+    /// [`Simulation::step`] on the current thread.
+    fn advance(&mut self) -> Result<StepStats, StepError> {
         let dt = self.settings.dt;
         let g = self.gravity();
         self.ensure_neighbors();
@@ -681,32 +692,25 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let mirror = s.wall_gradient == WallGradient::Mirror;
         let (pos, pres) = (&self.particles.position, &self.particles.pressure);
         let (pairs, ws) = (&self.pairs, &self.wall_samples);
-        let phat = &mut self.min_pressure;
         let acc = &mut self.scratch;
         self.timers.time("gradient", || {
-            phat.par_iter_mut().enumerate().for_each(|(i, m)| {
-                let xi = pos[i];
-                let mut lo = pres[i];
-                for &j in pairs.of(i).0 {
-                    let j = j as usize;
-                    if (pos[j] - xi).norm_squared() < re * re {
-                        lo = lo.min(pres[j]);
-                    }
-                }
-                *m = lo;
-            });
-            let phat = &*phat;
+            // One pass per particle: its minimum pressure `phat_i` over the neighbours
+            // within `re`, then its gradient (the squared distances are the pair list's,
+            // computed at the same positions).
             acc.par_iter_mut().enumerate().for_each(|(i, out)| {
                 let xi = pos[i];
-                let ph = phat[i];
-                let mut sum = Vector::<D>::zeros();
-                let (near, weights) = pairs.of(i);
-                for (&j, &w) in near.iter().zip(weights) {
-                    let j = j as usize;
-                    let e = pos[j] - xi;
-                    let r2 = e.norm_squared();
+                let (near, weights, dist2) = pairs.with_dist2(i);
+                let mut ph = pres[i];
+                for (&j, &r2) in near.iter().zip(dist2) {
                     if r2 < re * re {
-                        sum += e * ((pres[j] - ph) * w / r2);
+                        ph = ph.min(pres[j as usize]);
+                    }
+                }
+                let mut sum = Vector::<D>::zeros();
+                for ((&j, &w), &r2) in near.iter().zip(weights).zip(dist2) {
+                    if r2 < re * re {
+                        let j = j as usize;
+                        sum += (pos[j] - xi) * ((pres[j] - ph) * w / r2);
                     }
                 }
                 let mut a = -sum * coef;
