@@ -107,7 +107,8 @@ impl NeighborList {
         let r2 = radius * radius;
         let cell_start = &self.cell_start;
         let sorted = &self.sorted;
-        let visit = |i: usize, f: &mut dyn FnMut(u32)| {
+        // Append the neighbours of `i` to `buf` (in cell order).
+        let visit = |i: usize, buf: &mut Vec<u32>| {
             let xi = &pos[i];
             let k = cell_coord(xi);
             let mut lo_k = [0usize; D];
@@ -124,12 +125,17 @@ impl NeighborList {
                     kk[c] = lo_k[c] + rest % span[c];
                     rest /= span[c];
                 }
-                let cell = linear(&kk);
-                for &j in &sorted[cell_start[cell]..cell_start[cell + 1]] {
-                    if j as usize != i && (pos[j as usize] - xi).norm_squared() < r2 {
-                        f(j);
-                    }
+                let cell = &sorted[cell_start[linear(&kk)]..cell_start[linear(&kk) + 1]];
+                // Branch-free compaction: room for the whole cell, every member written
+                // at `k`, which only advances for the neighbours.
+                let mut k = buf.len();
+                buf.resize(k + cell.len(), 0);
+                for &j in cell {
+                    buf[k] = j;
+                    let near = j as usize != i && (pos[j as usize] - xi).norm_squared() < r2;
+                    k += usize::from(near);
                 }
+                buf.truncate(k);
             }
         };
         // One pass: fixed blocks of particles collect their rows into their own buffers
@@ -149,7 +155,7 @@ impl NeighborList {
                 for (k, cnt) in counts.iter_mut().enumerate() {
                     let i = b * BLOCK + k;
                     let s = buf.len();
-                    visit(i, &mut |j| buf.push(j));
+                    visit(i, buf);
                     buf[s..].sort_unstable();
                     *cnt = buf.len() - s;
                 }

@@ -69,15 +69,20 @@ impl NearPairs {
             .enumerate()
             .for_each(|(i, (((ir, wr), dr), len))| {
                 let xi = pos[i];
+                // Branch-free compaction (about a quarter of the candidates are beyond
+                // `re`, unpredictably): every candidate is written at `k`, which only
+                // advances for the pairs kept (`k <= ` the candidate's slot).
                 let mut k = 0;
                 for &j in nl.of(i) {
                     let r2 = (pos[j as usize] - xi).norm_squared();
-                    if r2 < re2 {
-                        ir[k] = j;
-                        wr[k] = weight(r2.sqrt(), re);
-                        dr[k] = r2;
-                        k += 1;
-                    }
+                    ir[k] = j;
+                    dr[k] = r2;
+                    k += usize::from(r2 < re2);
+                }
+                // A separate loop without the compaction, which the compiler vectorizes
+                // (square roots and divisions are exact either way).
+                for (w, &r2) in wr[..k].iter_mut().zip(&dr[..k]) {
+                    *w = weight(r2.sqrt(), re);
                 }
                 *len = k as u32;
             });
