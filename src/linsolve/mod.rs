@@ -367,8 +367,10 @@ impl PpeSolver {
 }
 
 fn all_finite(v: &[f64]) -> bool {
-    // sum-of-products trick is not NaN-safe for overflow; a plain scan is cheap enough
-    v.iter().all(|x| x.is_finite())
+    // sum-of-products trick is not NaN-safe for overflow; a plain scan is cheap enough.
+    // Blocks without an early exit inside, which the compiler vectorizes.
+    v.chunks(256)
+        .all(|c| c.iter().fold(true, |ok, x| ok & x.is_finite()))
 }
 
 #[cfg(test)]
