@@ -20,6 +20,12 @@ pub struct NeighborList {
     sorted: Vec<u32>,
     counts: Vec<usize>,
     parts: Vec<Vec<u32>>,
+    /// Rank of each cell among the occupied ones (`u32::MAX` if empty).
+    cell_rank: Vec<u32>,
+    /// The occupied cells, ascending.
+    occupied: Vec<usize>,
+    /// Per occupied cell, the particles of its block of `3^D` cells, ascending.
+    cell_blocks: Vec<Vec<u32>>,
 }
 
 impl NeighborList {
@@ -104,39 +110,69 @@ impl NeighborList {
                 fill[c] += 1;
             }
         }
-        let r2 = radius * radius;
+        // Per occupied cell, the particles of its `3^D` block of cells, sorted ascending:
+        // one sort per cell instead of one per particle, and the rows filtered from it
+        // come out sorted.
+        self.cell_rank.clear();
+        self.cell_rank.resize(ncells, u32::MAX);
+        self.occupied.clear();
+        for c in 0..ncells {
+            if self.cell_start[c + 1] > self.cell_start[c] {
+                self.cell_rank[c] = self.occupied.len() as u32;
+                self.occupied.push(c);
+            }
+        }
         let cell_start = &self.cell_start;
         let sorted = &self.sorted;
-        // Append the neighbours of `i` to `buf` (in cell order).
+        let mut cell_blocks = std::mem::take(&mut self.cell_blocks);
+        cell_blocks.resize_with(self.occupied.len(), Vec::new);
+        cell_blocks
+            .par_iter_mut()
+            .zip(&self.occupied)
+            .for_each(|(list, &cell)| {
+                let mut k = [0usize; D];
+                let mut rest = cell;
+                for c in 0..D {
+                    k[c] = rest % dims[c];
+                    rest /= dims[c];
+                }
+                let mut lo_k = [0usize; D];
+                let mut span = [0usize; D];
+                for c in 0..D {
+                    lo_k[c] = k[c].saturating_sub(1);
+                    span[c] = (k[c] + 1).min(dims[c] - 1) - lo_k[c] + 1;
+                }
+                list.clear();
+                let total: usize = span.iter().product();
+                for t in 0..total {
+                    let mut rest = t;
+                    let mut kk = [0usize; D];
+                    for c in 0..D {
+                        kk[c] = lo_k[c] + rest % span[c];
+                        rest /= span[c];
+                    }
+                    let id = linear(&kk);
+                    list.extend_from_slice(&sorted[cell_start[id]..cell_start[id + 1]]);
+                }
+                list.sort_unstable();
+            });
+        let r2 = radius * radius;
+        let (cell_of, cell_rank) = (&self.cell_of, &self.cell_rank);
+        let cell_blocks_ref = &cell_blocks;
+        // Append the neighbours of `i` to `buf`, ascending: its cell's block filtered by
+        // distance, with a branch-free compaction (every member is written at `k`, which
+        // only advances for the neighbours).
         let visit = |i: usize, buf: &mut Vec<u32>| {
             let xi = &pos[i];
-            let k = cell_coord(xi);
-            let mut lo_k = [0usize; D];
-            let mut span = [0usize; D];
-            for c in 0..D {
-                lo_k[c] = k[c].saturating_sub(1);
-                span[c] = (k[c] + 1).min(dims[c] - 1) - lo_k[c] + 1;
+            let list = &cell_blocks_ref[cell_rank[cell_of[i]] as usize];
+            let mut k = buf.len();
+            buf.resize(k + list.len(), 0);
+            for &j in list {
+                buf[k] = j;
+                let near = j as usize != i && (pos[j as usize] - xi).norm_squared() < r2;
+                k += usize::from(near);
             }
-            let total: usize = span.iter().product();
-            for t in 0..total {
-                let mut rest = t;
-                let mut kk = [0usize; D];
-                for c in 0..D {
-                    kk[c] = lo_k[c] + rest % span[c];
-                    rest /= span[c];
-                }
-                let cell = &sorted[cell_start[linear(&kk)]..cell_start[linear(&kk) + 1]];
-                // Branch-free compaction: room for the whole cell, every member written
-                // at `k`, which only advances for the neighbours.
-                let mut k = buf.len();
-                buf.resize(k + cell.len(), 0);
-                for &j in cell {
-                    buf[k] = j;
-                    let near = j as usize != i && (pos[j as usize] - xi).norm_squared() < r2;
-                    k += usize::from(near);
-                }
-                buf.truncate(k);
-            }
+            buf.truncate(k);
         };
         // One pass: fixed blocks of particles collect their rows into their own buffers
         // (in parallel), which are then concatenated in block order.
@@ -156,7 +192,6 @@ impl NeighborList {
                     let i = b * BLOCK + k;
                     let s = buf.len();
                     visit(i, buf);
-                    buf[s..].sort_unstable();
                     *cnt = buf.len() - s;
                 }
             });
@@ -170,6 +205,7 @@ impl NeighborList {
             self.index.extend_from_slice(buf);
         }
         self.parts = parts;
+        self.cell_blocks = cell_blocks;
     }
 }
 
