@@ -46,6 +46,7 @@ pub(crate) struct CsrView<'a, C: ColIdx> {
     row_ptr: &'a [usize],
     col: &'a [C],
     val: &'a [f64],
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     cols_checked: bool,
 }
 

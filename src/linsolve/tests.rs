@@ -394,3 +394,34 @@ fn faer_cg_reference_agrees() {
         "{it_faer} vs {info:?}"
     );
 }
+
+/// The SpMV kernels on 32-bit columns (AVX2 gathers where available) and on `usize`
+/// columns (portable) agree bit for bit, and so do the fused residual and `p . Ap`.
+#[test]
+fn spmv_kernels_bit_identical() {
+    for (dim, n) in [(2, 3_000), (3, 2_000)] {
+        let s = mps_lattice_n(dim, n, 1e-2, 11);
+        let a = &s.a;
+        let x: Vec<f64> = (0..a.n).map(|i| (i as f64 * 0.37).sin() + 0.1).collect();
+        let mut buf = Vec::new();
+        let v32 = csr::CsrView::with_u32_cols(a, &mut buf).expect("columns fit u32");
+        let v64 = csr::CsrView::of(a);
+        let (mut q32, mut q64) = (vec![0.0; a.n], vec![0.0; a.n]);
+        for parallel in [false, true] {
+            let d32 = spmv_dot(v32, &x, &mut q32, parallel);
+            let d64 = spmv_dot(v64, &x, &mut q64, parallel);
+            assert_eq!(d32.to_bits(), d64.to_bits());
+            assert!(q32
+                .iter()
+                .zip(&q64)
+                .all(|(u, v)| u.to_bits() == v.to_bits()));
+            let r32 = residual(v32, &s.b, &x, &mut q32, parallel);
+            let r64 = residual(v64, &s.b, &x, &mut q64, parallel);
+            assert_eq!(r32.to_bits(), r64.to_bits());
+            assert!(q32
+                .iter()
+                .zip(&q64)
+                .all(|(u, v)| u.to_bits() == v.to_bits()));
+        }
+    }
+}
