@@ -474,13 +474,11 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                 acc.par_iter_mut().enumerate().for_each(|(i, a)| {
                     let (xi, vi) = (pos[i], vel[i]);
                     let mut lap = Vector::<D>::zeros();
-                    for &j in nl.of(i) {
-                        let j = j as usize;
-                        let w = weight((pos[j] - xi).norm(), re);
+                    for_each_near(nl.of(i), pos, &xi, re, |j, w| {
                         if w > 0.0 {
                             lap += (vel[j] - vi) * w;
                         }
-                    }
+                    });
                     // Wall part: a no-slip wall, `nu 2D/(lambda n0) (u_w - v_i) n_iw`, with
                     // the wall's normal velocity `u_w = u_n n`.
                     if no_slip {
@@ -772,6 +770,41 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                     && p.number_density[i].is_finite())
             })
             .count()
+    }
+}
+
+/// Call `f(j, w(|x_j - x_i|))`, in order, for the candidates `j` of `near` within `re`
+/// (up to a few ulps more; the others have `w = 0`). A block of candidates at a time: a
+/// branch-free compaction of those within reach, then their weights in a loop of their
+/// own, which the compiler vectorizes (square roots and divisions are exact either way).
+#[inline]
+fn for_each_near<const D: usize>(
+    near: &[u32],
+    pos: &[Vector<D>],
+    xi: &Vector<D>,
+    re: f64,
+    mut f: impl FnMut(usize, f64),
+) {
+    const BLOCK: usize = 32;
+    // Beyond this squared distance, `sqrt(r2) >= re` and `w = 0` for certain.
+    let reach2 = re * re * (1.0 + 8.0 * f64::EPSILON);
+    let mut index = [0u32; BLOCK];
+    let mut r2 = [0.0; BLOCK];
+    let mut w = [0.0; BLOCK];
+    for block in near.chunks(BLOCK) {
+        let mut k = 0;
+        for &j in block {
+            let d2 = (pos[j as usize] - xi).norm_squared();
+            index[k] = j;
+            r2[k] = d2;
+            k += usize::from(d2 < reach2);
+        }
+        for (w, &r2) in w[..k].iter_mut().zip(&r2[..k]) {
+            *w = weight(r2.sqrt(), re);
+        }
+        for (&j, &w) in index[..k].iter().zip(&w[..k]) {
+            f(j as usize, w);
+        }
     }
 }
 
