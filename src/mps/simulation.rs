@@ -691,6 +691,13 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let (pos, pres) = (&self.particles.position, &self.particles.pressure);
         let (pairs, ws) = (&self.pairs, &self.wall_samples);
         let acc = &mut self.scratch;
+        // Without NaN and `-0` the minimum is the same whatever the order (see
+        // `min_within`); with them `f64::min` in the neighbours' order, as always.
+        let plain = pres.chunks(256).all(|c| {
+            c.iter().fold(true, |ok, p| {
+                ok & !(p.is_nan() || (*p == 0.0 && p.is_sign_negative()))
+            })
+        });
         self.timers.time("gradient", || {
             // One pass per particle: its minimum pressure `phat_i` over the neighbours
             // within `re`, then its gradient (the squared distances are the pair list's,
@@ -698,12 +705,17 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             acc.par_iter_mut().enumerate().for_each(|(i, out)| {
                 let xi = pos[i];
                 let (near, weights, dist2) = pairs.with_dist2(i);
-                let mut ph = pres[i];
-                for (&j, &r2) in near.iter().zip(dist2) {
-                    if r2 < re * re {
-                        ph = ph.min(pres[j as usize]);
+                let ph = if plain {
+                    min_within(pres[i], near, dist2, re * re, pres)
+                } else {
+                    let mut ph = pres[i];
+                    for (&j, &r2) in near.iter().zip(dist2) {
+                        if r2 < re * re {
+                            ph = ph.min(pres[j as usize]);
+                        }
                     }
-                }
+                    ph
+                };
                 let mut sum = Vector::<D>::zeros();
                 for ((&j, &w), &r2) in near.iter().zip(weights).zip(dist2) {
                     if r2 < re * re {
@@ -771,6 +783,42 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             })
             .count()
     }
+}
+
+/// `min(p0, p_j)` over the neighbours `j` with `r2_j < re2`, for pressures `p` without
+/// NaN and `-0`: then any two values are ordered or equal bit for bit, so the minimum
+/// does not depend on the order of the comparisons, and four independent running minima
+/// (instead of one dependent chain of `f64::min`) give the same bits.
+#[inline]
+fn min_within(p0: f64, near: &[u32], dist2: &[f64], re2: f64, p: &[f64]) -> f64 {
+    #[inline(always)]
+    fn lower(a: f64, b: f64) -> f64 {
+        if b < a {
+            b
+        } else {
+            a
+        }
+    }
+    // Pairs beyond `re` contribute `+inf`, which never lowers a minimum.
+    let value = |j: u32, r2: f64| {
+        if r2 < re2 {
+            p[j as usize]
+        } else {
+            f64::INFINITY
+        }
+    };
+    let mut m = [p0, f64::INFINITY, f64::INFINITY, f64::INFINITY];
+    let mut nc = near.chunks_exact(4);
+    let mut dc = dist2.chunks_exact(4);
+    for (j, r2) in (&mut nc).zip(&mut dc) {
+        for k in 0..4 {
+            m[k] = lower(m[k], value(j[k], r2[k]));
+        }
+    }
+    for (&j, &r2) in nc.remainder().iter().zip(dc.remainder()) {
+        m[0] = lower(m[0], value(j, r2));
+    }
+    lower(lower(m[0], m[1]), lower(m[2], m[3]))
 }
 
 /// Call `f(j, w(|x_j - x_i|))`, in order, for the candidates `j` of `near` within `re`
