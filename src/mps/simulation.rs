@@ -103,7 +103,6 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     particle_of_row: Vec<u32>,
     solver: PpeSolver,
     scratch: Vec<Vector<D>>,
-    min_pressure: Vec<f64>,
     /// Per particle: the wall's normal velocity `u_w . n` during the next step (empty while
     /// the wall is at rest), from [`Simulation::move_wall`].
     wall_speed: Vec<f64>,
@@ -157,7 +156,6 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             particle_of_row: Vec::new(),
             solver: PpeSolver::new(),
             scratch: vec![Vector::<D>::zeros(); n],
-            min_pressure: vec![0.0; n],
             step: 0,
             time: 0.0,
             timers: PhaseTimers::default(),
@@ -388,7 +386,20 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     }
 
     /// Advance one time step.
-    pub fn step(&mut self) -> Result<StepStats, StepError> {
+    ///
+    /// The step runs on a rayon worker thread (in place when called from one), so its
+    /// dozen or so parallel loops start on the pool directly: called from another thread,
+    /// each loop would hand its work to the pool and block until done, two context
+    /// switches per loop.
+    pub fn step(&mut self) -> Result<StepStats, StepError>
+    where
+        F: Send,
+    {
+        rayon::scope(|_| self.advance())
+    }
+
+    /// [`Simulation::step`] on the current thread.
+    fn advance(&mut self) -> Result<StepStats, StepError> {
         let dt = self.settings.dt;
         let g = self.gravity();
         self.ensure_neighbors();
@@ -463,13 +474,11 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                 acc.par_iter_mut().enumerate().for_each(|(i, a)| {
                     let (xi, vi) = (pos[i], vel[i]);
                     let mut lap = Vector::<D>::zeros();
-                    for &j in nl.of(i) {
-                        let j = j as usize;
-                        let w = weight((pos[j] - xi).norm(), re);
+                    for_each_near(nl.of(i), pos, &xi, re, |j, w| {
                         if w > 0.0 {
                             lap += (vel[j] - vi) * w;
                         }
-                    }
+                    });
                     // Wall part: a no-slip wall, `nu 2D/(lambda n0) (u_w - v_i) n_iw`, with
                     // the wall's normal velocity `u_w = u_n n`.
                     if no_slip {
@@ -681,32 +690,37 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let mirror = s.wall_gradient == WallGradient::Mirror;
         let (pos, pres) = (&self.particles.position, &self.particles.pressure);
         let (pairs, ws) = (&self.pairs, &self.wall_samples);
-        let phat = &mut self.min_pressure;
         let acc = &mut self.scratch;
+        // Without NaN and `-0` the minimum is the same whatever the order (see
+        // `min_within`); with them `f64::min` in the neighbours' order, as always.
+        let plain = pres.chunks(256).all(|c| {
+            c.iter().fold(true, |ok, p| {
+                ok & !(p.is_nan() || (*p == 0.0 && p.is_sign_negative()))
+            })
+        });
         self.timers.time("gradient", || {
-            phat.par_iter_mut().enumerate().for_each(|(i, m)| {
-                let xi = pos[i];
-                let mut lo = pres[i];
-                for &j in pairs.of(i).0 {
-                    let j = j as usize;
-                    if (pos[j] - xi).norm_squared() < re * re {
-                        lo = lo.min(pres[j]);
-                    }
-                }
-                *m = lo;
-            });
-            let phat = &*phat;
+            // One pass per particle: its minimum pressure `phat_i` over the neighbours
+            // within `re`, then its gradient (the squared distances are the pair list's,
+            // computed at the same positions).
             acc.par_iter_mut().enumerate().for_each(|(i, out)| {
                 let xi = pos[i];
-                let ph = phat[i];
+                let (near, weights, dist2) = pairs.with_dist2(i);
+                let ph = if plain {
+                    min_within(pres[i], near, dist2, re * re, pres)
+                } else {
+                    let mut ph = pres[i];
+                    for (&j, &r2) in near.iter().zip(dist2) {
+                        if r2 < re * re {
+                            ph = ph.min(pres[j as usize]);
+                        }
+                    }
+                    ph
+                };
                 let mut sum = Vector::<D>::zeros();
-                let (near, weights) = pairs.of(i);
-                for (&j, &w) in near.iter().zip(weights) {
-                    let j = j as usize;
-                    let e = pos[j] - xi;
-                    let r2 = e.norm_squared();
+                for ((&j, &w), &r2) in near.iter().zip(weights).zip(dist2) {
                     if r2 < re * re {
-                        sum += e * ((pres[j] - ph) * w / r2);
+                        let j = j as usize;
+                        sum += (pos[j] - xi) * ((pres[j] - ph) * w / r2);
                     }
                 }
                 let mut a = -sum * coef;
@@ -768,6 +782,77 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                     && p.number_density[i].is_finite())
             })
             .count()
+    }
+}
+
+/// `min(p0, p_j)` over the neighbours `j` with `r2_j < re2`, for pressures `p` without
+/// NaN and `-0`: then any two values are ordered or equal bit for bit, so the minimum
+/// does not depend on the order of the comparisons, and four independent running minima
+/// (instead of one dependent chain of `f64::min`) give the same bits.
+#[inline]
+fn min_within(p0: f64, near: &[u32], dist2: &[f64], re2: f64, p: &[f64]) -> f64 {
+    #[inline(always)]
+    fn lower(a: f64, b: f64) -> f64 {
+        if b < a {
+            b
+        } else {
+            a
+        }
+    }
+    // Pairs beyond `re` contribute `+inf`, which never lowers a minimum.
+    let value = |j: u32, r2: f64| {
+        if r2 < re2 {
+            p[j as usize]
+        } else {
+            f64::INFINITY
+        }
+    };
+    let mut m = [p0, f64::INFINITY, f64::INFINITY, f64::INFINITY];
+    let mut nc = near.chunks_exact(4);
+    let mut dc = dist2.chunks_exact(4);
+    for (j, r2) in (&mut nc).zip(&mut dc) {
+        for k in 0..4 {
+            m[k] = lower(m[k], value(j[k], r2[k]));
+        }
+    }
+    for (&j, &r2) in nc.remainder().iter().zip(dc.remainder()) {
+        m[0] = lower(m[0], value(j, r2));
+    }
+    lower(lower(m[0], m[1]), lower(m[2], m[3]))
+}
+
+/// Call `f(j, w(|x_j - x_i|))`, in order, for the candidates `j` of `near` within `re`
+/// (up to a few ulps more; the others have `w = 0`). A block of candidates at a time: a
+/// branch-free compaction of those within reach, then their weights in a loop of their
+/// own, which the compiler vectorizes (square roots and divisions are exact either way).
+#[inline]
+fn for_each_near<const D: usize>(
+    near: &[u32],
+    pos: &[Vector<D>],
+    xi: &Vector<D>,
+    re: f64,
+    mut f: impl FnMut(usize, f64),
+) {
+    const BLOCK: usize = 32;
+    // Beyond this squared distance, `sqrt(r2) >= re` and `w = 0` for certain.
+    let reach2 = re * re * (1.0 + 8.0 * f64::EPSILON);
+    let mut index = [0u32; BLOCK];
+    let mut r2 = [0.0; BLOCK];
+    let mut w = [0.0; BLOCK];
+    for block in near.chunks(BLOCK) {
+        let mut k = 0;
+        for &j in block {
+            let d2 = (pos[j as usize] - xi).norm_squared();
+            index[k] = j;
+            r2[k] = d2;
+            k += usize::from(d2 < reach2);
+        }
+        for (w, &r2) in w[..k].iter_mut().zip(&r2[..k]) {
+            *w = weight(r2.sqrt(), re);
+        }
+        for (&j, &w) in index[..k].iter().zip(&w[..k]) {
+            f(j as usize, w);
+        }
     }
 }
 
