@@ -593,13 +593,7 @@ pub fn draw_front(path: &Path, run: &DamBreakRun, datasets: &[Dataset]) -> DrawR
             RGBColor(120, 120, 120).stroke_width(1),
         ))?;
     }
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE)
-        .label_font(("sans-serif", 18))
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()?;
+    crate::figures::draw_legend(&mut chart)?;
     root.present()?;
     Ok(())
 }

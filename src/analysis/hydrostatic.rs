@@ -83,7 +83,7 @@ pub fn point_figures<const D: usize, F: ImplicitField<D>>(
     radius: f64,
 ) -> PointFigures {
     let s = sim.settings();
-    let g = s.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let g = s.gravity_norm();
     let parts = sim.particles();
     let (p, y) = heights(sim, avg);
     let set: Vec<usize> = near
@@ -140,7 +140,7 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
 ) -> (HydrostaticReport, Vec<usize>) {
     let s = sim.settings();
     let (l, re, rho) = (s.spacing, s.re, s.density);
-    let g = s.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let g = s.gravity_norm();
     let up = D - 1;
     let parts = sim.particles();
     let n = parts.len();
@@ -264,7 +264,7 @@ pub fn write_near_wall<const D: usize, F: ImplicitField<D>>(
 ) -> std::io::Result<()> {
     use std::io::Write;
     let s = sim.settings();
-    let g = s.gravity.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let g = s.gravity_norm();
     let scale = s.density * g * report.depth;
     let (p, h) = heights(sim, avg);
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);

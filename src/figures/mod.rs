@@ -16,6 +16,44 @@ use std::path::Path;
 
 type DrawResult<T> = Result<T, Box<dyn std::error::Error>>;
 
+/// The series legend of a figure: upper left, framed, on white.
+pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+) -> DrawResult<()>
+where
+    DB::ErrorType: 'static,
+{
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE)
+        .label_font(("sans-serif", 18))
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()?;
+    Ok(())
+}
+
+/// The wall line `f = 0` (segments from [`wall_segments`]) in orange.
+fn draw_wall<DB: DrawingBackend>(
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    segments: &[[(f64, f64); 2]],
+) -> DrawResult<()>
+where
+    DB::ErrorType: 'static,
+{
+    for s in segments {
+        chart.draw_series(LineSeries::new(
+            s.iter().cloned(),
+            RGBColor(230, 120, 0).stroke_width(2),
+        ))?;
+    }
+    Ok(())
+}
+
 pub(crate) fn register_font() {
     static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
@@ -236,12 +274,7 @@ fn draw_pressure_fields(
                 .zip(&run.pressure_average)
                 .map(|(p, v)| Circle::new((p[0], p[1]), 2, pressure_color(*v, 0.0, hi).filled())),
         )?;
-        for s in &segs {
-            chart.draw_series(LineSeries::new(
-                s.iter().cloned(),
-                RGBColor(230, 120, 0).stroke_width(2),
-            ))?;
-        }
+        draw_wall(&mut chart, &segs)?;
     }
     root.present()?;
     Ok(())
@@ -310,13 +343,7 @@ fn draw_near_wall(path: &Path, scene: &Scene, runs: &[&ModelRun]) -> DrawResult<
             ))?
             .label("analytic rho g (y_s - y)")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
-        chart
-            .configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE)
-            .label_font(("sans-serif", 18))
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()?;
+        draw_legend(&mut chart)?;
     }
     root.present()?;
     Ok(())

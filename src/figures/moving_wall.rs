@@ -2,7 +2,7 @@
 //! grid at three times of the schedule, and a timeline of the scheduled parameters with the
 //! partial recomputes of `C_m` (when, how many nodes, how long).
 
-use super::{pressure_color, register_font, wall_segments, DrawResult};
+use super::{draw_wall, pressure_color, register_font, wall_segments, DrawResult};
 use crate::geometry::{Aabb, Wall};
 use crate::mps::Simulation;
 use crate::run::{build_simulation, correction_region, wall_driver};
@@ -148,12 +148,7 @@ fn draw_snapshots(path: &Path, bounds: &Aabb<2>, shots: &[Snapshot]) -> DrawResu
                     Circle::new((x, y), 1, pressure_color(c, 0.9, 1.3).filled())
                 }))?;
             }
-            for s in &segs {
-                chart.draw_series(LineSeries::new(
-                    s.iter().cloned(),
-                    RGBColor(230, 120, 0).stroke_width(2),
-                ))?;
-            }
+            draw_wall(&mut chart, &segs)?;
         }
     }
     root.present()?;

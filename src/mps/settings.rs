@@ -172,3 +172,10 @@ pub struct Settings<const D: usize> {
     pub table_min_distance: f64,
     pub ppe: SolverParams,
 }
+
+impl<const D: usize> Settings<D> {
+    /// `|g|` [m/s^2].
+    pub fn gravity_norm(&self) -> f64 {
+        self.gravity.iter().map(|v| v * v).sum::<f64>().sqrt()
+    }
+}
