@@ -7,7 +7,8 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use imps::boundary::{precompute, FlatWallTable};
 use imps::geometry::{ImplicitField, Vector};
-use imps::run::{build_simulation, correction_region, precompute_settings};
+use imps::run::build_simulation;
+use imps::scene::plan::{correction_region, precompute_settings};
 use imps::scene::Scene;
 use std::path::Path;
 

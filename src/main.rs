@@ -1,10 +1,76 @@
 //! The `imps` command line: a thin `clap` front end over the library.
 
 use clap::{Parser, Subcommand};
-use imps::run::{run_case, RunOptions};
+use imps::io::summary::Summary;
+use imps::io::{AnyDimSink, Frame, RunInfo, Sink, SinkResult, StepView};
+use imps::run::{run_case, RunError, RunOptions};
 use imps::scene::Scene;
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+/// The progress bar of a run: a sink fed every step (it hides itself when stderr is not a
+/// terminal).
+struct Progress {
+    bar: indicatif::ProgressBar,
+}
+
+impl Progress {
+    /// One bar of `steps` steps.
+    fn new(steps: usize) -> Self {
+        let bar = indicatif::ProgressBar::new(steps as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Self { bar }
+    }
+
+    /// A bar for a run of `scene` with `steps` (default: the case's).
+    fn of(scene: &Scene, steps: Option<usize>) -> Vec<Box<dyn AnyDimSink>> {
+        vec![Box::new(Self::new(
+            steps.unwrap_or(scene.case.numerics.steps),
+        ))]
+    }
+}
+
+impl<const D: usize> Sink<D> for Progress {
+    fn name(&self) -> String {
+        "progress bar".into()
+    }
+
+    fn begin(&mut self, _info: &RunInfo) -> SinkResult {
+        self.bar.reset();
+        Ok(())
+    }
+
+    fn step(&mut self, view: &StepView<D>) -> SinkResult {
+        self.bar.inc(1);
+        let st = view.stats;
+        if st.step % 50 == 1 {
+            self.bar.set_message(format!(
+                "max |v| {:.3} m/s, PPE {} it",
+                st.max_speed, st.ppe_iterations
+            ));
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, _frame: &Frame<D>, _summary: &Summary) -> SinkResult {
+        self.bar.finish_and_clear();
+        Ok(())
+    }
+}
+
+/// Exit status of a failed run: 2 for an invalid case (as `imps check`), 1 otherwise.
+fn failure(e: &RunError) -> ExitCode {
+    eprintln!("error: {e}");
+    match e {
+        RunError::Scene(_) => ExitCode::from(2),
+        _ => ExitCode::FAILURE,
+    }
+}
 
 #[derive(Parser)]
 #[command(
@@ -197,13 +263,18 @@ fn main() -> ExitCode {
                     }
                 );
             }
+            let steps = steps.map(|s| s as usize);
             let opts = RunOptions {
-                steps: steps.map(|s| s as usize),
+                steps,
                 average_last,
                 out,
-                progress: !quiet,
+                sinks: if quiet {
+                    Vec::new()
+                } else {
+                    Progress::of(&scene, steps)
+                },
             };
-            match run_case(&scene, &opts) {
+            match run_case(&scene, opts) {
                 Ok(summary) => {
                     if !quiet {
                         eprintln!(
@@ -221,10 +292,7 @@ fn main() -> ExitCode {
                     }
                     ExitCode::SUCCESS
                 }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::FAILURE
-                }
+                Err(e) => failure(&e),
             }
         }
         Command::Figures {
@@ -242,10 +310,13 @@ fn main() -> ExitCode {
                     &scene,
                     &out,
                     average_last,
+                    &|| Progress::of(&scene, None),
                 ))
             } else {
                 print_json(imps::figures::moving_wall::moving_wall_figures(
-                    &scene, &out,
+                    &scene,
+                    &out,
+                    &|| Progress::of(&scene, None),
                 ))
             }
         }
@@ -260,13 +331,14 @@ fn main() -> ExitCode {
                 Ok(s) => s,
                 Err(code) => return code,
             };
+            let steps = steps.map(|s| s as usize);
             let opts = RunOptions {
-                steps: steps.map(|s| s as usize),
+                steps,
                 average_last,
                 out,
-                progress: true,
+                sinks: Progress::of(&scene, steps),
             };
-            print_json(imps::analysis::run_hydrostatic(&scene, &opts))
+            print_json(imps::analysis::run_hydrostatic(&scene, opts))
         }
         Command::DamBreak {
             case,
@@ -287,14 +359,15 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
+            let steps = steps.map(|s| s as usize);
             let opts = RunOptions {
-                steps: steps.map(|s| s as usize),
+                steps,
                 average_last: 0,
                 out: Some(out.clone()),
-                progress: true,
+                sinks: Progress::of(&scene, steps),
             };
             print_json(
-                imps::analysis::dam_break::run_dam_break(&scene, &opts, &datasets)
+                imps::analysis::dam_break::run_dam_break(&scene, opts, &datasets)
                     .map_err(|e| e.to_string())
                     .and_then(|run| {
                         imps::analysis::dam_break::write_outputs(&run, &datasets, &out)
@@ -348,10 +421,9 @@ fn main() -> ExitCode {
                 Ok(s) => s,
                 Err(code) => return code,
             };
-            let built = match scene.case.dimension {
-                2 => scene.build::<2>().map(|s| s.particles.len()),
-                _ => scene.build::<3>().map(|s| s.particles.len()),
-            };
+            let built = imps::with_dimension!(scene.case.dimension, D => {
+                scene.build::<D>().map(|s| s.particles.len())
+            });
             match built {
                 Ok(n) => {
                     println!(

@@ -16,6 +16,7 @@ use crate::mps::wall_terms::wall_distance;
 use crate::mps::{DistanceEstimate, Simulation, WallModelKind};
 use crate::schedule::Motion;
 use serde::Serialize;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Counters of wall updates (reported in `summary.json` and, later, the Zenoh stats).
@@ -152,6 +153,7 @@ impl WallDriver {
         };
         let mut grid = sim.take_correction();
         if let (Some(rc), Some(g)) = (&self.recompute, grid.as_mut()) {
+            // A saved state may share the grid: it is copied before the refresh writes.
             let tr = Instant::now();
             let l = rc.settings.dummy.spacing;
             let (est, tol) = (rc.distance, 1e-6 * l);
@@ -177,7 +179,7 @@ impl WallDriver {
                     rc.settings.arrangement,
                 );
                 let all: Vec<Vector<D>> = dummies.all().copied().collect();
-                let done = g.refresh(
+                let done = Arc::make_mut(g).refresh(
                     &wall,
                     dist,
                     &rc.table,

@@ -66,7 +66,7 @@ fn run_case(case: &str, model: &str, average_last: usize) -> Outcome {
         average_last,
         ..RunOptions::default()
     };
-    let res = run_dim::<2>(&scene_of(case, model), &opts).expect("run completes");
+    let res = run_dim::<2>(&scene_of(case, model), opts).expect("run completes");
     let (report, _) = hydrostatic_report(&res.simulation, res.averages());
     eprintln!(
         "{case} {model}: near-wall RMS {:.2}% ({}), apex RMS {:.2}% ({}) at {:?}, C there {:.3}, median speed {:.4} m/s",
@@ -261,7 +261,7 @@ fn sixty_degree_wedge_corrected_model_stays_stable() {
         average_last: 300,
         ..RunOptions::default()
     };
-    match run_dim::<2>(&scene_of(case, "flat"), &opts) {
+    match run_dim::<2>(&scene_of(case, "flat"), opts) {
         Err(RunError::Step(StepError::Diverged { step, .. })) => {
             eprintln!("flat: diverged at step {step}")
         }

@@ -42,7 +42,7 @@ fn run(case: &str, sets: &[(&str, &str)]) -> DamBreakRun {
         .collect();
     let scene = Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(case), &sets)
         .expect("case file loads");
-    run_dam_break(&scene, &RunOptions::default(), &datasets()).expect("run completes")
+    run_dam_break(&scene, RunOptions::default(), &datasets()).expect("run completes")
 }
 
 /// Bounds on the errors of `Z/L`.

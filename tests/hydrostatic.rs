@@ -44,7 +44,7 @@ fn run_with(case: &str, model: &str, extra: &[(&str, &str)]) -> Outcome {
         average_last: 100,
         ..RunOptions::default()
     };
-    let res = run_dim::<2>(&scene, &opts).expect("run completes");
+    let res = run_dim::<2>(&scene, opts).expect("run completes");
     let (report, _) = hydrostatic_report(&res.simulation, res.averages());
     describe(
         &format!("{case} {model} {extra:?}"),
@@ -163,7 +163,7 @@ fn sphere_case_is_stable_and_the_corrected_model_beats_flat() {
             average_last: 100,
             ..RunOptions::default()
         };
-        let res = run_dim::<3>(&scene, &opts).expect("run completes");
+        let res = run_dim::<3>(&scene, opts).expect("run completes");
         let (report, _) = hydrostatic_report(&res.simulation, res.averages());
         describe(
             &format!("sphere {model}"),

@@ -4,7 +4,7 @@
 //! hydrostatic at the depth mass conservation gives.
 
 use imps::analysis::hydrostatic_report;
-use imps::run::{build_simulation, run_dim, wall_driver, RunOptions};
+use imps::run::{build_simulation, run_dim, RunOptions, Runner};
 use imps::scene::Scene;
 use std::path::Path;
 
@@ -40,14 +40,16 @@ fn mean(v: &[f64]) -> f64 {
 /// wall from scratch gives (the dummies are random, so up to sampling noise).
 #[test]
 fn a_parameter_change_recomputes_c_only_where_the_wall_moved() {
-    let base = scene(&[]);
-    let (mut sim, pre) = build_simulation::<2>(&base).unwrap();
+    let base = scene(&[("schedule", "[]")]);
+    let mut runner = Runner::<2>::new(&base).unwrap();
     let far = |x: f64, _y: f64| x > 0.15;
-    let before_far = grid_values(&sim, far);
-    let mut driver = wall_driver(&base, &sim, pre.as_ref());
-    let up = driver
-        .set_params(&mut sim, &[("piston".to_string(), 0.03)], 0.0)
+    let before_far = grid_values(runner.simulation(), far);
+    // The change a controller makes, applied at once (at this step boundary).
+    runner
+        .set_params(&[("piston".to_string(), 0.03)])
         .unwrap();
+    let up = runner.apply_pending().unwrap().expect("an update");
+    let sim = runner.simulation();
     let total = sim.correction().unwrap().len();
     eprintln!(
         "recomputed {} of {total} nodes in {:.3} s",
@@ -62,9 +64,9 @@ fn a_parameter_change_recomputes_c_only_where_the_wall_moved() {
         "{} of {total} nodes recomputed: not local",
         up.nodes_recomputed
     );
-    assert_eq!(driver.stats.recomputes, 1);
+    assert_eq!(runner.wall_stats().recomputes, 1);
     assert_eq!(
-        grid_values(&sim, far),
+        grid_values(sim, far),
         before_far,
         "nodes far from the piston changed"
     );
@@ -74,7 +76,7 @@ fn a_parameter_change_recomputes_c_only_where_the_wall_moved() {
     let l = 0.005;
     // Along the piston face, away from the corner: C ~ 1 in both.
     let face = |x: f64, y: f64| (x - 0.03 - l).abs() < 0.3 * l && y > 0.05 && y < 0.2;
-    let (a, b) = (grid_values(&sim, face), grid_values(&fresh, face));
+    let (a, b) = (grid_values(sim, face), grid_values(&fresh, face));
     eprintln!("face: moved {:.4}, fresh {:.4}", mean(&a), mean(&b));
     // One set of random dummies (300 relaxation iterations) puts C on a flat face at
     // 1 +- 0.04 (measured: 1.000 moved, 1.038 fresh, 1.035 before the move at x = 0).
@@ -82,7 +84,7 @@ fn a_parameter_change_recomputes_c_only_where_the_wall_moved() {
     assert!((mean(&a) - 1.0).abs() < 0.05);
     // The rounded corner between piston and floor is concave from the fluid: C above 1.
     let corner = |x: f64, y: f64| x > 0.03 + 0.5 * l && x < 0.05 && y > 0.5 * l && y < 0.02;
-    let (a, b) = (grid_values(&sim, corner), grid_values(&fresh, corner));
+    let (a, b) = (grid_values(sim, corner), grid_values(&fresh, corner));
     eprintln!("corner: moved {:.4}, fresh {:.4}", mean(&a), mean(&b));
     assert!(mean(&a) > 1.01 && (mean(&a) - mean(&b)).abs() < 0.06);
 }
@@ -99,9 +101,9 @@ fn pushed_water_stays_hydrostatic_at_the_depth_mass_conservation_gives() {
     };
     let sc = scene(&[]);
     // Before the piston moves (it starts at 0.6 s = step 400).
-    let start = run_dim::<2>(&sc, &opts(400)).unwrap();
+    let start = run_dim::<2>(&sc, opts(400)).unwrap();
     let (r0, _) = hydrostatic_report(&start.simulation, start.averages());
-    let end = run_dim::<2>(&sc, &opts(2400)).unwrap();
+    let end = run_dim::<2>(&sc, opts(2400)).unwrap();
     let (r1, _) = hydrostatic_report(&end.simulation, end.averages());
     let s = &end.summary;
     let up = s.wall_updates.as_ref().expect("wall updates reported");

@@ -10,21 +10,19 @@
 //! The front is the largest `x` over fluid particles whose centre is within `band` of the
 //! floor and that have at least `min_neighbours` other fluid particles within
 //! `neighbour_radius`: a particle splashed ahead of the surge, alone or in a pair, does not
-//! count. It is recorded by a [`FrontTracker`], a [`Sink`] fed every output frame of the
-//! ordinary run loop ([`crate::run::run_simulation`]).
+//! count. It is recorded by a [`FrontTracker`], a [`Sink`] fed every output frame by the
+//! stepping core ([`crate::runner::Runner`]), which hands it back at the end.
 //!
 //! The reference curves are read from CSV files ([`load_datasets`], by default from
 //! [`default_data_dir`]).
 
 use crate::geometry::Vector;
 use crate::io::summary::Summary;
-use crate::io::{Frame, Sink};
-use crate::run::{build_simulation, run_simulation, RunError, RunOptions};
+use crate::io::{Frame, Sink, SinkResult};
+use crate::run::{RunError, RunOptions, Runner};
 use crate::scene::Scene;
 use serde::Serialize;
-use std::cell::RefCell;
 use std::path::Path;
-use std::rc::Rc;
 
 /// How the front is found, in metres (derived from the scene by [`FrontSettings::of`]).
 #[derive(Clone, Debug, Serialize)]
@@ -141,30 +139,30 @@ pub struct FrontSample {
     pub z_over_l: f64,
 }
 
-/// A [`Sink`] recording the front of every frame it receives (and of the final state).
-/// The curve is shared with the caller through [`FrontTracker::curve`].
+/// A [`Sink`] recording the front of every frame it receives (and of the final state);
+/// the run hands it back with the curve ([`FrontTracker::curve`]).
 pub struct FrontTracker {
     pub settings: FrontSettings,
-    curve: Rc<RefCell<Vec<FrontSample>>>,
+    curve: Vec<FrontSample>,
 }
 
 impl FrontTracker {
     pub fn new(settings: FrontSettings) -> Self {
         Self {
             settings,
-            curve: Rc::new(RefCell::new(Vec::new())),
+            curve: Vec::new(),
         }
     }
 
-    /// A handle on the recorded curve (it fills while the tracker runs as a sink).
-    pub fn curve(&self) -> Rc<RefCell<Vec<FrontSample>>> {
-        Rc::clone(&self.curve)
+    /// The recorded curve.
+    pub fn curve(&self) -> &[FrontSample] {
+        &self.curve
     }
 
     /// Record the front of `positions` at `step`, `time` (skipped when no particle
     /// qualifies, or when `step` is already recorded).
-    pub fn record<const D: usize>(&self, step: usize, time: f64, positions: &[Vector<D>]) {
-        let mut curve = self.curve.borrow_mut();
+    pub fn record<const D: usize>(&mut self, step: usize, time: f64, positions: &[Vector<D>]) {
+        let curve = &mut self.curve;
         if curve.last().is_some_and(|s| s.step == step) {
             return;
         }
@@ -181,12 +179,16 @@ impl FrontTracker {
 }
 
 impl<const D: usize> Sink<D> for FrontTracker {
-    fn frame(&mut self, frame: &Frame<D>) -> std::io::Result<()> {
+    fn name(&self) -> String {
+        "dam-break front".into()
+    }
+
+    fn frame(&mut self, frame: &Frame<D>) -> SinkResult {
         self.record(frame.step, frame.time, &frame.particles.position);
         Ok(())
     }
 
-    fn finish(&mut self, frame: &Frame<D>, _summary: &Summary) -> std::io::Result<()> {
+    fn finish(&mut self, frame: &Frame<D>, _summary: &Summary) -> SinkResult {
         self.record(frame.step, frame.time, &frame.particles.position);
         Ok(())
     }
@@ -418,7 +420,7 @@ pub struct DamBreakRun {
 /// `final.csv`, `summary.json` and `case.toml` as `imps run` does.
 pub fn run_dam_break(
     scene: &Scene,
-    opts: &RunOptions,
+    opts: RunOptions,
     datasets: &[Dataset],
 ) -> Result<DamBreakRun, RunError> {
     let every_step;
@@ -433,18 +435,16 @@ pub fn run_dam_break(
     } else {
         scene
     };
-    match scene.case.dimension {
-        2 => run_dim::<2>(scene, opts, datasets),
-        _ => run_dim::<3>(scene, opts, datasets),
-    }
+    crate::with_dimension!(scene.case.dimension, D => run_dim::<D>(scene, opts, datasets))
 }
 
 fn run_dim<const D: usize>(
     scene: &Scene,
-    opts: &RunOptions,
+    opts: RunOptions,
     datasets: &[Dataset],
 ) -> Result<DamBreakRun, RunError> {
-    let (sim, pre) = build_simulation::<D>(scene)?;
+    let runner = Runner::<D>::new(scene)?;
+    let sim = runner.simulation();
     let settings = FrontSettings::of(
         scene,
         sim.wall(),
@@ -452,16 +452,14 @@ fn run_dim<const D: usize>(
         sim.settings().spacing,
         &sim.settings().gravity,
     )?;
-    let tracker = FrontTracker::new(settings.clone());
+    let mut tracker = FrontTracker::new(settings.clone());
     tracker.record(sim.step_count(), sim.time(), &sim.particles().position);
-    let curve = tracker.curve();
-    let mut sinks: Vec<Box<dyn Sink<D>>> = vec![Box::new(tracker)];
-    sinks.extend(crate::run::out_sinks::<D>(scene, opts)?);
-    let res = run_simulation(scene, sim, pre, opts, &mut sinks)?;
-    drop(sinks);
-    let curve = Rc::try_unwrap(curve)
-        .map(RefCell::into_inner)
-        .unwrap_or_else(|rc| rc.borrow().clone());
+    let mut res = crate::run::run_runner(scene, runner, opts, vec![Box::new(tracker)])?;
+    let curve = res
+        .outputs
+        .take_sink::<FrontTracker>()
+        .map(|t| t.curve)
+        .unwrap_or_default();
     let wall_hit_t = wall_hit_time(&curve, &settings);
     let end = curve.last().map(|s| s.big_t).unwrap_or(0.0);
     let limit = wall_hit_t.unwrap_or(end).min(end);
@@ -490,7 +488,8 @@ fn run_dim<const D: usize>(
 
 type DrawResult<T> = Result<T, Box<dyn std::error::Error>>;
 
-/// Write `front.csv` (`t,T,front,Z_over_L`), `report.json` and `front.png` into `dir`.
+/// Write `front.csv` (`t,T,front,Z_over_L`), `report.json` and (with the `figures`
+/// feature) `front.png` into `dir`.
 pub fn write_outputs(run: &DamBreakRun, datasets: &[Dataset], dir: &Path) -> DrawResult<()> {
     std::fs::create_dir_all(dir)?;
     let mut csv = String::from("t,T,front,Z_over_L\n");
@@ -502,10 +501,15 @@ pub fn write_outputs(run: &DamBreakRun, datasets: &[Dataset], dir: &Path) -> Dra
         dir.join("report.json"),
         serde_json::to_string_pretty(&run.report)? + "\n",
     )?;
-    draw_front(&dir.join("front.png"), run, datasets)
+    #[cfg(feature = "figures")]
+    draw_front(&dir.join("front.png"), run, datasets)?;
+    #[cfg(not(feature = "figures"))]
+    let _ = datasets;
+    Ok(())
 }
 
 /// The simulated front against the reference curves.
+#[cfg(feature = "figures")]
 pub fn draw_front(path: &Path, run: &DamBreakRun, datasets: &[Dataset]) -> DrawResult<()> {
     use plotters::prelude::*;
     crate::figures::register_font();

@@ -298,15 +298,16 @@ pub fn write_near_wall<const D: usize, F: ImplicitField<D>>(
 /// Run a scene and report its hydrostatic figures together with the run summary.
 pub fn run_hydrostatic(
     scene: &crate::scene::Scene,
-    opts: &crate::run::RunOptions,
+    opts: crate::run::RunOptions,
 ) -> Result<serde_json::Value, crate::run::RunError> {
     fn one<const D: usize>(
         scene: &crate::scene::Scene,
-        opts: &crate::run::RunOptions,
+        opts: crate::run::RunOptions,
     ) -> Result<serde_json::Value, crate::run::RunError> {
+        let out = crate::run::resolve(scene, &opts).out;
         let res = crate::run::run_dim::<D>(scene, opts)?;
         let (report, near) = hydrostatic_report(&res.simulation, res.averages());
-        if let Some(dir) = &opts.out {
+        if let Some(dir) = &out {
             write_near_wall(
                 &dir.join("near_wall.csv"),
                 &res.simulation,
@@ -317,8 +318,5 @@ pub fn run_hydrostatic(
         }
         Ok(serde_json::json!({ "hydrostatic": report, "summary": res.summary }))
     }
-    match scene.case.dimension {
-        2 => one::<2>(scene, opts),
-        _ => one::<3>(scene, opts),
-    }
+    crate::with_dimension!(scene.case.dimension, D => one::<D>(scene, opts))
 }

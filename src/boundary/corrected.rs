@@ -296,6 +296,84 @@ impl<const D: usize> CorrectionGrid<D> {
     pub fn nodes(&self) -> impl Iterator<Item = (Vector<D>, f64)> + '_ {
         (0..self.values.len()).map(move |idx| (self.node(idx), self.values[idx].density))
     }
+
+    /// The grid as plain numbers (a saved state's copy of it).
+    pub fn to_parts(&self) -> GridParts {
+        GridParts {
+            origin: self.origin.iter().copied().collect(),
+            h: self.h,
+            dims: self.dims.to_vec(),
+            values: self
+                .values
+                .iter()
+                .flat_map(|v| [v.density, v.first_moment, v.gradient, v.t_nn, v.t_tt])
+                .collect(),
+            node_distance: self.node_distance.clone(),
+        }
+    }
+
+    /// The grid of [`CorrectionGrid::to_parts`], checked for consistency.
+    pub fn from_parts(p: GridParts) -> Result<Self, String> {
+        let nodes: usize = p.dims.iter().product();
+        if p.origin.len() != D || p.dims.len() != D {
+            return Err(format!("a {D}D grid needs {D} axes"));
+        }
+        if p.values.len() != 5 * nodes || p.node_distance.len() != nodes || p.h <= 0.0 {
+            return Err(format!(
+                "{} values and {} distances for {nodes} nodes",
+                p.values.len(),
+                p.node_distance.len()
+            ));
+        }
+        Ok(Self {
+            origin: Vector::<D>::from_fn(|k, _| p.origin[k]),
+            h: p.h,
+            dims: std::array::from_fn(|k| p.dims[k]),
+            values: p
+                .values
+                .chunks_exact(5)
+                .map(|v| FlatWallValues {
+                    density: v[0],
+                    first_moment: v[1],
+                    gradient: v[2],
+                    t_nn: v[3],
+                    t_tt: v[4],
+                })
+                .collect(),
+            node_distance: p.node_distance,
+        })
+    }
+
+    /// The grid's identity: a 64-bit FNV-1a hash of its geometry and of every value's bits.
+    /// Two grids with the same fingerprint give the same correction (up to a hash
+    /// collision); a saved state names its grid by it.
+    pub fn fingerprint(&self) -> u64 {
+        let p = self.to_parts();
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |x: u64| {
+            for b in x.to_le_bytes() {
+                h ^= u64::from(b);
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        };
+        p.dims.iter().for_each(|&d| eat(d as u64));
+        eat(p.h.to_bits());
+        for v in p.origin.iter().chain(&p.values).chain(&p.node_distance) {
+            eat(v.to_bits());
+        }
+        h
+    }
+}
+
+/// A [`CorrectionGrid`] as plain numbers: node values flattened five per node
+/// (`density, first_moment, gradient, t_nn, t_tt`).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct GridParts {
+    pub origin: Vec<f64>,
+    pub h: f64,
+    pub dims: Vec<usize>,
+    pub values: Vec<f64>,
+    pub node_distance: Vec<f64>,
 }
 
 /// The dummy sums at `x` in the frame of the wall normal `n`: `Z = sum w` and the moments

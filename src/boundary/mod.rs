@@ -9,4 +9,4 @@ pub mod corrected;
 pub use corrected::{CorrectionBand, CorrectionGrid, FlatCalibration};
 pub mod precompute;
 
-pub use precompute::{precompute, PrecomputeSettings, Precomputed};
+pub use precompute::{calibration, precompute, PrecomputeSettings, Precomputed};

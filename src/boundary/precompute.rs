@@ -54,23 +54,7 @@ where
     );
     let all: Vec<Vector<D>> = dummies.all().copied().collect();
     let l = settings.dummy.spacing;
-    let calibration = if settings.calibrate {
-        FlatCalibration::measure::<D, _>(
-            table,
-            settings.band,
-            settings.smoothing,
-            l,
-            settings.dummy.thickness,
-            |w, r| {
-                place_dummies(w, r, &settings.dummy, settings.arrangement)
-                    .all()
-                    .copied()
-                    .collect()
-            },
-        )
-    } else {
-        FlatCalibration::identity()
-    };
+    let calibration = calibration::<D>(table, settings);
     let t1 = Instant::now();
     let grid = CorrectionGrid::build(
         wall,
@@ -91,4 +75,29 @@ where
         grid_seconds: t1.elapsed().as_secs_f64(),
         calibration,
     }
+}
+
+/// The arrangement's flat-wall ratio `B(d)` that `C_m` is divided by (identity when
+/// `calibrate` is off): dummies of the same arrangement behind a flat wall. Seeded, so
+/// the same settings give the same bits (a restored run recomputes it).
+pub fn calibration<const D: usize>(
+    table: &FlatWallTable,
+    settings: &PrecomputeSettings,
+) -> FlatCalibration {
+    if !settings.calibrate {
+        return FlatCalibration::identity();
+    }
+    FlatCalibration::measure::<D, _>(
+        table,
+        settings.band,
+        settings.smoothing,
+        settings.dummy.spacing,
+        settings.dummy.thickness,
+        |w, r| {
+            place_dummies(w, r, &settings.dummy, settings.arrangement)
+                .all()
+                .copied()
+                .collect()
+        },
+    )
 }

@@ -8,7 +8,8 @@ use crate::analysis::{hydrostatic_report, HydrostaticReport};
 use crate::boundary::dummy::{place_dummies_staged, spacing_stats};
 use crate::geometry::{ImplicitField, Vector, Wall};
 use crate::mps::Simulation;
-use crate::run::{correction_region, precompute_settings, run_dim, RunError, RunOptions};
+use crate::run::{run_dim, RunError, RunOptions};
+use crate::scene::plan::{correction_region, precompute_settings};
 use crate::scene::Scene;
 use plotters::prelude::*;
 use serde::Serialize;
@@ -113,7 +114,15 @@ fn spacing(points: &[Vector<2>], l: f64) -> Spacing {
     }
 }
 
-fn model_run(scene: &Scene, model: &str, average: usize) -> Result<ModelRun, RunError> {
+/// Sinks a front end adds to each run of a figure command (a progress bar).
+pub type ExtraSinks<'a> = &'a dyn Fn() -> Vec<Box<dyn crate::io::AnyDimSink>>;
+
+fn model_run(
+    scene: &Scene,
+    model: &str,
+    average: usize,
+    extra: ExtraSinks,
+) -> Result<ModelRun, RunError> {
     let scene = Scene::parse(
         &scene.text,
         &scene.origin,
@@ -121,12 +130,11 @@ fn model_run(scene: &Scene, model: &str, average: usize) -> Result<ModelRun, Run
         &[("wall.model".into(), model.into())],
     )?;
     let opts = RunOptions {
-        steps: None,
         average_last: average,
-        out: None,
-        progress: true,
+        sinks: extra(),
+        ..RunOptions::default()
     };
-    let res = run_dim::<2>(&scene, &opts)?;
+    let res = run_dim::<2>(&scene, opts)?;
     let sim: &Simulation<2, Wall<2>> = &res.simulation;
     let (report, near) = hydrostatic_report(sim, res.averages());
     let p = sim.particles();
@@ -144,14 +152,19 @@ fn model_run(scene: &Scene, model: &str, average: usize) -> Result<ModelRun, Run
 }
 
 /// Run a 2D case with both wall models and draw Figures 1-3 into `out`.
-pub fn hydrostatic_figures(scene: &Scene, out: &Path, average: usize) -> DrawResult<FigureReport> {
+pub fn hydrostatic_figures(
+    scene: &Scene,
+    out: &Path,
+    average: usize,
+    extra: ExtraSinks,
+) -> DrawResult<FigureReport> {
     if scene.case.dimension != 2 {
         return Err("figures are drawn for 2D cases".into());
     }
     register_font();
     std::fs::create_dir_all(out)?;
-    let flat = model_run(scene, "flat", average)?;
-    let corrected = model_run(scene, "corrected", average)?;
+    let flat = model_run(scene, "flat", average, extra)?;
+    let corrected = model_run(scene, "corrected", average, extra)?;
     let setup = scene.build::<2>()?;
     let wall = &setup.wall;
     let bounds = correction_region(scene, wall, &setup.particles, setup.settings.re);

@@ -5,7 +5,10 @@
 use super::{draw_wall, pressure_color, register_font, wall_segments, DrawResult};
 use crate::geometry::{Aabb, Wall};
 use crate::mps::Simulation;
-use crate::run::{build_simulation, correction_region, wall_driver};
+use crate::io::summary::Summary;
+use crate::io::{Frame, Sink, SinkResult, StepView};
+use crate::runner::Runner;
+use crate::scene::plan::correction_region;
 use crate::scene::Scene;
 use crate::wall_driver::{WallUpdate, WallUpdateStats};
 use plotters::prelude::*;
@@ -51,51 +54,82 @@ fn snapshot(sim: &Simulation<2, Wall<2>>) -> Snapshot {
     }
 }
 
+/// Records the scheduled parameters after every step and the updates that recomputed
+/// `C_m`.
+#[derive(Default)]
+struct Timeline {
+    /// `(time at the step's start, parameters during the step)`.
+    series: Vec<(f64, Vec<f64>)>,
+    recomputes: Vec<WallUpdate>,
+}
+
+impl Sink<2> for Timeline {
+    fn name(&self) -> String {
+        "moving-wall timeline".into()
+    }
+
+    fn step(&mut self, view: &StepView<2>) -> SinkResult {
+        let t0 = view.stats.time - view.stats.dt;
+        self.series.push((t0, view.params.values().to_vec()));
+        Ok(())
+    }
+
+    fn wall_update(&mut self, u: &WallUpdate) -> SinkResult {
+        if u.nodes_recomputed > 0 {
+            self.recomputes.push(u.clone());
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, _frame: &Frame<2>, _summary: &Summary) -> SinkResult {
+        Ok(())
+    }
+}
+
 /// Run a scheduled 2D case and draw `moving_wall_snapshots.png` and
 /// `moving_wall_timeline.png` into `out`, with `report.json`.
-pub fn moving_wall_figures(scene: &Scene, out: &Path) -> DrawResult<MovingWallReport> {
+pub fn moving_wall_figures(
+    scene: &Scene,
+    out: &Path,
+    extra: super::ExtraSinks,
+) -> DrawResult<MovingWallReport> {
     if scene.case.dimension != 2 || scene.case.schedule.is_empty() {
         return Err("moving-wall figures are drawn for 2D cases with a [[schedule]]".into());
     }
     register_font();
     std::fs::create_dir_all(out)?;
-    let (mut sim, pre) = build_simulation::<2>(scene)?;
+    let mut runner = Runner::<2>::new(scene)?;
+    let sim = runner.simulation();
     let bounds = correction_region(scene, sim.wall(), sim.particles(), sim.settings().re);
-    let mut driver = wall_driver(scene, &sim, pre.as_ref());
-    let steps = scene.case.numerics.steps;
-    let shots_at = [0, steps / 2, steps];
-    let mut shots = Vec::new();
-    let mut series: Vec<(f64, Vec<f64>)> = Vec::new();
-    let mut recomputes = Vec::new();
-    let t0 = std::time::Instant::now();
-    for k in 0..=steps {
-        if shots_at.contains(&k) {
-            shots.push(snapshot(&sim));
-        }
-        if k == steps {
-            break;
-        }
-        if let Some(u) = driver.before_step(&mut sim)? {
-            if u.nodes_recomputed > 0 {
-                recomputes.push(u);
-            }
-        }
-        series.push((sim.time(), sim.wall().params().values().to_vec()));
-        sim.step()?;
+    runner.add_sink(Box::new(Timeline::default()));
+    for s in extra() {
+        runner.add_any_sink(s);
     }
+    let steps = scene.case.numerics.steps;
+    let mut shots = vec![snapshot(runner.simulation())];
+    let t0 = std::time::Instant::now();
+    runner.run_steps(steps / 2)?;
+    shots.push(snapshot(runner.simulation()));
+    runner.run_steps(steps - steps / 2)?;
+    shots.push(snapshot(runner.simulation()));
+    let mut finished = runner.finish()?;
+    let timeline = finished
+        .take_sink::<Timeline>()
+        .ok_or("the timeline sink is missing")?;
     let report = MovingWallReport {
         steps,
         wall_seconds: t0.elapsed().as_secs_f64(),
-        stats: driver.stats.clone(),
-        recomputes,
+        stats: runner.wall_stats().clone(),
+        recomputes: timeline.recomputes,
     };
     draw_snapshots(&out.join("moving_wall_snapshots.png"), &bounds, &shots)?;
+    let sim = runner.simulation();
     let names: Vec<String> = sim.wall().params().names().map(str::to_string).collect();
     draw_timeline(
         &out.join("moving_wall_timeline.png"),
         scene,
         &names,
-        &series,
+        &timeline.series,
         &report.recomputes,
     )?;
     std::fs::write(

@@ -42,6 +42,8 @@ pub enum ParamError {
     Duplicate { name: String },
     #[error("invalid parameter name `{name}`: {reason}")]
     InvalidName { name: String, reason: String },
+    #[error("parameter `{name}` is driven by the case's [[schedule]]; run the case with `--set schedule=[]` to control it")]
+    Scheduled { name: String },
 }
 
 fn fmt_range(min: Option<f64>, max: Option<f64>) -> String {

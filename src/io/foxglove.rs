@@ -104,8 +104,9 @@ pub struct PointCloud {
 /// schema name).
 pub const POINT_CLOUD_SCHEMA: &str = "foxglove.PointCloud";
 
-/// The point fields, in order, each a `FLOAT64`.
-pub const FIELDS: [&str; 8] = [
+/// The point fields, in order, each a `FLOAT64` (`id`: the particle's stable id, exact as
+/// a double).
+pub const FIELDS: [&str; 9] = [
     "x",
     "y",
     "z",
@@ -114,6 +115,7 @@ pub const FIELDS: [&str; 8] = [
     "vz",
     "pressure",
     "number_density",
+    "id",
 ];
 
 /// Bytes per point.
@@ -145,6 +147,7 @@ pub fn point_cloud<const D: usize>(frame: &Frame<D>) -> PointCloud {
         }
         data.extend_from_slice(&p.pressure[i].to_le_bytes());
         data.extend_from_slice(&p.number_density[i].to_le_bytes());
+        data.extend_from_slice(&f64::from(p.id[i]).to_le_bytes());
     }
     PointCloud {
         timestamp: Some(timestamp(frame.time)),
@@ -231,10 +234,9 @@ mod tests {
             step: 7,
             time: 1.25,
             particles: &p,
-            pressure_average: None,
         };
         let pc = decode_point_cloud(&encode_point_cloud(&frame)).unwrap();
-        assert_eq!(pc.point_stride, 64);
+        assert_eq!(pc.point_stride, 72);
         assert_eq!(
             pc.timestamp,
             Some(Timestamp {
@@ -251,5 +253,6 @@ mod tests {
         assert_eq!(cols[4].1, [0.0, -2.5]);
         assert_eq!(cols[6].1, [10.0, 20.5]);
         assert_eq!(cols[7].1, [6.5, 7.25]);
+        assert_eq!(cols[8].1, [0.0, 1.0]);
     }
 }

@@ -1,6 +1,6 @@
 //! `summary.json`: what ran, how long each phase took, and the run's health figures.
 
-use super::{Frame, Sink};
+use super::{Frame, Sink, SinkResult};
 use crate::geometry::ImplicitField;
 use crate::mps::{Simulation, StepStats};
 use serde::Serialize;
@@ -15,11 +15,13 @@ pub struct Summary {
     pub steps: usize,
     pub particles: usize,
     pub simulated_time: f64,
-    /// Wall-clock seconds of the stepping loop.
+    /// Wall-clock seconds of the stepping loop (from the first step to the end, sinks
+    /// included).
     pub wall_seconds: f64,
     /// Wall-clock seconds per phase; only phases that ran appear.
     pub seconds_per_phase: BTreeMap<String, f64>,
-    /// Microseconds per fluid particle and step (stepping loop only).
+    /// Microseconds per fluid particle and step: the steps themselves (wall driver and
+    /// solver), without the sinks and, in `imps serve`, without waiting for requests.
     pub us_per_particle_step: f64,
     pub ppe_iterations_mean: f64,
     pub ppe_iterations_max: usize,
@@ -148,8 +150,13 @@ pub struct SummaryJson {
 }
 
 impl<const D: usize> Sink<D> for SummaryJson {
-    fn finish(&mut self, _frame: &Frame<D>, summary: &Summary) -> std::io::Result<()> {
-        let text = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
-        std::fs::write(&self.path, text + "\n")
+    fn name(&self) -> String {
+        self.path.display().to_string()
+    }
+
+    fn finish(&mut self, _frame: &Frame<D>, summary: &Summary) -> SinkResult {
+        let text = serde_json::to_string_pretty(summary)?;
+        std::fs::write(&self.path, text + "\n")?;
+        Ok(())
     }
 }

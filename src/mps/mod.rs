@@ -3,6 +3,7 @@
 pub mod pairs;
 pub mod settings;
 pub mod simulation;
+pub mod state;
 pub mod timers;
 pub mod wall_cache;
 pub mod wall_terms;
@@ -12,4 +13,5 @@ pub use settings::{
     WallModelKind,
 };
 pub use simulation::{Particles, Simulation, StepError, StepStats};
+pub use state::{SimState, StateError};
 pub use timers::PhaseTimers;

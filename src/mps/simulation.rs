@@ -11,6 +11,7 @@ use super::pairs::{split_rows, NearPairs};
 use super::settings::{FreeSurface, Settings, WallGradient, WallLaplacian, WallModelKind};
 use super::timers::PhaseTimers;
 use super::wall_cache::WallCache;
+use super::state::{SimState, StateError};
 use super::wall_terms::{self, WallSample};
 use crate::boundary::{CorrectionGrid, FlatWallTable};
 use crate::geometry::{ImplicitField, Vector};
@@ -18,6 +19,7 @@ use crate::kernel::{lattice_constants, weight, LatticeConstants};
 use crate::linsolve::{CsrMatrix, PpeSolver, SolveError};
 use crate::neighbors::NeighborList;
 use rayon::prelude::*;
+use std::sync::Arc;
 
 /// Statistics of one step.
 #[derive(Clone, Copy, Debug, Default)]
@@ -55,6 +57,9 @@ pub struct Particles<const D: usize> {
     pub number_density: Vec<f64>,
     /// Free-surface flag of the last step.
     pub surface: Vec<bool>,
+    /// Stable identity of each particle (its index at the start), carried by frames and
+    /// `final.csv`, so particles may be reordered without losing track of them.
+    pub id: Vec<u32>,
 }
 
 impl<const D: usize> Particles<D> {
@@ -67,6 +72,7 @@ impl<const D: usize> Particles<D> {
             pressure: vec![0.0; n],
             number_density: vec![0.0; n],
             surface: vec![false; n],
+            id: (0..n as u32).collect(),
         }
     }
 
@@ -85,7 +91,9 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     wall: F,
     constants: LatticeConstants,
     table: FlatWallTable,
-    correction: Option<CorrectionGrid<D>>,
+    /// Shared with saved states ([`SimState`]); copied on write when a wall change
+    /// refreshes it while a saved state still holds it.
+    correction: Option<Arc<CorrectionGrid<D>>>,
     particles: Particles<D>,
     wall_samples: Vec<WallSample<D>>,
     /// Last wall evaluation per particle, to skip particles certainly far from the wall.
@@ -125,6 +133,21 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         correction: Option<CorrectionGrid<D>>,
         particles: Particles<D>,
     ) -> Self {
+        let mut sim = Self::with_workspace(settings, wall, correction.map(Arc::new), particles);
+        sim.ensure_neighbors();
+        sim.update_wall_samples();
+        sim.update_number_density();
+        sim
+    }
+
+    /// The simulation's state with a fresh workspace (neighbour lists, matrix, scratch),
+    /// at step 0 and with the wall samples still to compute.
+    fn with_workspace(
+        settings: Settings<D>,
+        wall: F,
+        correction: Option<Arc<CorrectionGrid<D>>>,
+        particles: Particles<D>,
+    ) -> Self {
         let l = settings.spacing;
         let constants = lattice_constants::<D>(l, settings.re);
         let table = FlatWallTable::new::<D>(l, settings.re, settings.table_min_distance * l);
@@ -134,7 +157,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         };
         let n = particles.len();
         let dt_max = settings.dt;
-        let mut sim = Self {
+        Self {
             wall_speed: Vec::new(),
             dt_max,
             skin: 0.4 * l,
@@ -160,11 +183,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             time: 0.0,
             timers: PhaseTimers::default(),
             last: StepStats::default(),
-        };
-        sim.ensure_neighbors();
-        sim.update_wall_samples();
-        sim.update_number_density();
-        sim
+        }
     }
 
     pub fn settings(&self) -> &Settings<D> {
@@ -177,7 +196,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         &self.table
     }
     pub fn correction(&self) -> Option<&CorrectionGrid<D>> {
-        self.correction.as_ref()
+        self.correction.as_deref()
     }
     pub fn particles(&self) -> &Particles<D> {
         &self.particles
@@ -211,7 +230,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
 
     /// Replace the wall (a parameter changed) together with its recomputed `C_m` grid;
     /// the next step uses both.
-    pub fn replace_wall(&mut self, wall: F, correction: Option<CorrectionGrid<D>>) {
+    pub fn replace_wall(&mut self, wall: F, correction: Option<Arc<CorrectionGrid<D>>>) {
         self.wall = wall;
         if self.settings.wall_model == WallModelKind::Corrected {
             self.correction = correction;
@@ -224,7 +243,12 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// since the current one. The wall's normal velocity at each particle near it,
     /// `u_n = (s_old - s_new) / interval` (signed distances `s`), enters the next step's
     /// wall collision and viscosity terms. `correction` is the grid of the moved wall.
-    pub fn move_wall(&mut self, wall: F, correction: Option<CorrectionGrid<D>>, interval: f64) {
+    pub fn move_wall(
+        &mut self,
+        wall: F,
+        correction: Option<Arc<CorrectionGrid<D>>>,
+        interval: f64,
+    ) {
         let s = &self.settings;
         let (est, tol) = (s.distance, 1e-6 * s.spacing);
         let reach = self.table.re().max(s.wall_collision_distance * s.spacing);
@@ -255,7 +279,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
 
     /// Take the correction grid out (to update it for a changed wall and hand it back
     /// through [`Simulation::move_wall`] or [`Simulation::replace_wall`]).
-    pub fn take_correction(&mut self) -> Option<CorrectionGrid<D>> {
+    pub fn take_correction(&mut self) -> Option<Arc<CorrectionGrid<D>>> {
         self.correction.take()
     }
 
@@ -313,7 +337,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         }
         let s = &self.settings;
         let tol = 1e-6 * s.spacing;
-        let (wall, table, corr) = (&self.wall, &self.table, self.correction.as_ref());
+        let (wall, table, corr) = (&self.wall, &self.table, self.correction.as_deref());
         let pos = &self.particles.position;
         let out = &mut self.wall_samples;
         out.resize(pos.len(), WallSample::far());
@@ -925,4 +949,77 @@ fn assemble_matrix(
             cols[dpos] = ri;
             vals[dpos] = diag;
         });
+}
+
+impl<const D: usize> Simulation<D, crate::geometry::Wall<D>> {
+    /// The state at this step boundary: what [`Simulation::restore`] continues from bit for
+    /// bit. Cheap: the `C_m` grid is shared, not copied.
+    pub fn state(&self) -> SimState<D> {
+        SimState {
+            step: self.step,
+            time: self.time,
+            dt: self.settings.dt,
+            particles: self.particles.clone(),
+            wall_samples: self.wall_samples.clone(),
+            params: self
+                .wall
+                .params()
+                .iter()
+                .map(|(d, v)| (d.name.clone(), v))
+                .collect(),
+            correction: self.correction.clone(),
+        }
+    }
+
+    /// Continue from a saved `state` with `settings` and `wall` of the same case: the wall
+    /// takes the state's parameters, the workspace (neighbour lists, pair list, PPE matrix,
+    /// scratch) is rebuilt, and the state's wall samples are kept (the next step's
+    /// viscosity uses those of the last step's predicted positions). The steps that follow
+    /// give the same bits as the run the state was saved from.
+    pub fn restore(
+        settings: Settings<D>,
+        mut wall: crate::geometry::Wall<D>,
+        state: SimState<D>,
+    ) -> Result<Self, StateError> {
+        let n = state.particles.len();
+        let p = &state.particles;
+        let lens = [
+            p.velocity.len(),
+            p.pressure.len(),
+            p.number_density.len(),
+            p.surface.len(),
+            p.id.len(),
+            state.wall_samples.len(),
+        ];
+        if lens.iter().any(|&k| k != n) {
+            return Err(StateError::Inconsistent(format!(
+                "{n} particles but field lengths {lens:?}"
+            )));
+        }
+        for (name, v) in &state.params {
+            wall.set_param(name, *v)
+                .map_err(|e| StateError::Inconsistent(format!("wall parameter: {e}")))?;
+        }
+        if settings.wall_model == WallModelKind::Corrected && state.correction.is_none() {
+            return Err(StateError::Inconsistent(
+                "the corrected wall model needs the state's C_m grid".into(),
+            ));
+        }
+        if !(state.dt.is_finite() && state.dt > 0.0) {
+            return Err(StateError::Inconsistent(format!("dt = {}", state.dt)));
+        }
+        let mut sim = Self::with_workspace(settings, wall, state.correction, state.particles);
+        sim.wall_samples = state.wall_samples;
+        sim.step = state.step;
+        sim.time = state.time;
+        sim.settings.dt = state.dt;
+        sim.last = StepStats {
+            step: state.step,
+            time: state.time,
+            dt: state.dt,
+            ..Default::default()
+        };
+        sim.ensure_neighbors();
+        Ok(sim)
+    }
 }

@@ -4,6 +4,7 @@
 pub mod error;
 pub mod fill;
 pub mod overrides;
+pub mod plan;
 pub mod schema;
 
 pub use error::SceneError;
@@ -28,11 +29,20 @@ pub struct Scene {
     pub case: CaseFile,
 }
 
-/// Everything a simulation of dimension `D` is built from.
+/// Everything a run of dimension `D` is built from: the case validated and turned into
+/// the solver's inputs, so no front end reads a case-file field itself.
 pub struct Setup<const D: usize> {
     pub settings: Settings<D>,
     pub wall: Wall<D>,
     pub particles: Particles<D>,
+    /// The corrected model's precomputation (none for the flat model).
+    pub precompute: Option<plan::PrecomputePlan<D>>,
+    /// Scheduled parameters: `(name, motion, value in the case file)`.
+    pub schedule: Vec<(String, crate::schedule::Motion, f64)>,
+    /// A wall change recomputes `C_m` where a node's wall distance moved more than this [m].
+    pub recompute_tolerance: f64,
+    /// The outputs the case file asks for.
+    pub output: plan::OutputPlan,
 }
 
 impl Scene {
@@ -304,10 +314,15 @@ impl Scene {
     /// Build the wall, the settings and the fluid particles for dimension `D`
     /// (`D` must equal `dimension`).
     pub fn build<const D: usize>(&self) -> Result<Setup<D>, SceneError> {
-        assert_eq!(
-            D, self.case.dimension,
-            "Scene::build called with the wrong dimension"
-        );
+        if D != self.case.dimension {
+            return Err(self.error_at(
+                "dimension",
+                format!(
+                    "the case is {}D but was built as {D}D",
+                    self.case.dimension
+                ),
+            ));
+        }
         let c = &self.case;
         let geo = |e: crate::geometry::GeometryError| {
             let key = e.path.clone();
@@ -366,10 +381,28 @@ impl Scene {
             ppe,
         };
         let positions = fill::fill_regions(self, &wall, &settings)?;
+        let particles = Particles::at_rest(positions);
+        let precompute = (settings.wall_model == crate::mps::WallModelKind::Corrected)
+            .then(|| plan::PrecomputePlan {
+                settings: plan::precompute_settings(self, &settings),
+                region: plan::correction_region(self, &wall, &particles, settings.re),
+            });
+        let schedule = c
+            .schedule
+            .iter()
+            .map(|s| {
+                let init = c.wall.params.get(&s.param).unwrap_or(0.0);
+                (s.param.clone(), s.motion.clone(), init)
+            })
+            .collect();
         Ok(Setup {
+            recompute_tolerance: c.wall.correction.recompute_tolerance * l,
+            output: plan::OutputPlan::of(self),
             settings,
             wall,
-            particles: Particles::at_rest(positions),
+            particles,
+            precompute,
+            schedule,
         })
     }
 }

@@ -409,6 +409,14 @@ pub struct Output {
     /// Steps between frames sent to sinks (0: none).
     #[serde(default)]
     pub interval: usize,
+    /// Directory for `final.csv`, `summary.json` and `case.toml` (as `--out`; the flag
+    /// wins). Relative to the working directory.
+    #[serde(default)]
+    pub dir: Option<String>,
+    /// Average pressure and position over the last K steps (as `--average-last`; a
+    /// non-zero flag wins).
+    #[serde(default)]
+    pub average_last: usize,
 }
 
 /// An axis-aligned box, `min` and `max` corners.

@@ -1,21 +1,51 @@
-//! The Zenoh frame sink: every frame as a `foxglove.PointCloud` on `imps/<NAME>/frame`,
-//! with a JSON attachment `{"step", "time", "params"}` (the wall parameters the frame was
-//! computed with).
+//! The Zenoh sink: every frame as a `foxglove.PointCloud` on `imps/<NAME>/frame`, with a
+//! JSON attachment `{"step", "time", "params"}` (the wall parameters the frame was
+//! computed with), followed by the run's stats as JSON on `imps/<NAME>/stats`. The stats
+//! of the last frame and the publishing counters are shared with the serving loop through
+//! [`Status`] (the loop answers step queries with them and counts rejected inputs there).
 
+use super::keys::KeySpace;
 use crate::io::foxglove::{encode_point_cloud, POINT_CLOUD_SCHEMA};
 use crate::io::summary::Summary;
-use crate::io::{Frame, Sink};
-use crate::wall_driver::WallUpdate;
+use crate::io::{Frame, Sink, SinkResult, StepView};
+use crate::mps::StepStats;
+use crate::wall_driver::{WallUpdate, WallUpdateStats};
+use serde_json::{json, Value};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
 use zenoh::bytes::Encoding;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
 
-/// Publishes frames on a Zenoh key.
+/// What the sink and the serving loop share.
+#[derive(Debug, Default)]
+pub struct Status {
+    pub frames: usize,
+    pub frame_seconds: f64,
+    /// Inputs rejected by the loop.
+    pub rejected: usize,
+    /// The stats published with the last frame.
+    pub stats: Value,
+}
+
+/// The status, also after a thread panicked holding it.
+pub fn lock(s: &Mutex<Status>) -> MutexGuard<'_, Status> {
+    s.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Publishes frames and stats on a Zenoh session.
 pub struct ZenohSink {
-    publisher: Publisher<'static>,
+    frames: Publisher<'static>,
+    stats: Publisher<'static>,
+    status: Arc<Mutex<Status>>,
+    lockstep: bool,
     /// The wall parameters in effect, by name (kept current by `wall_update`).
     params: Vec<(String, f64)>,
+    last_update: Option<WallUpdate>,
+    /// The last step's figures.
+    last: Option<(StepStats, usize, f64, WallUpdateStats)>,
+    last_frame_seconds: f64,
     /// The step of the last frame published (the final frame is not sent twice).
     last_step: Option<usize>,
 }
@@ -26,50 +56,139 @@ pub fn frame_encoding() -> Encoding {
 }
 
 impl ZenohSink {
-    /// A sink publishing on `key`; `params` are the wall parameters at the start.
-    pub fn new(session: &Session, key: String, params: Vec<(String, f64)>) -> zenoh::Result<Self> {
-        let publisher = session
-            .declare_publisher(key)
+    /// A sink publishing under `keys`; `status` is shared with the serving loop.
+    pub fn new(
+        session: &Session,
+        keys: &KeySpace,
+        status: Arc<Mutex<Status>>,
+        lockstep: bool,
+    ) -> zenoh::Result<Self> {
+        let frames = session
+            .declare_publisher(keys.frame())
             .encoding(frame_encoding())
             .congestion_control(CongestionControl::Block)
             .wait()?;
+        let stats = session
+            .declare_publisher(keys.stats())
+            .encoding(Encoding::APPLICATION_JSON)
+            .congestion_control(CongestionControl::Block)
+            .wait()?;
         Ok(Self {
-            publisher,
-            params,
+            frames,
+            stats,
+            status,
+            lockstep,
+            params: Vec::new(),
+            last_update: None,
+            last: None,
+            last_frame_seconds: 0.0,
             last_step: None,
         })
     }
 
-    fn attachment<const D: usize>(&self, frame: &Frame<D>) -> String {
-        let params: serde_json::Map<String, serde_json::Value> = self
+    fn params_value(&self) -> Value {
+        let m: serde_json::Map<String, Value> = self
             .params
             .iter()
-            .map(|(k, v)| (k.clone(), serde_json::json!(v)))
+            .map(|(k, v)| (k.clone(), json!(v)))
             .collect();
-        serde_json::json!({ "step": frame.step, "time": frame.time, "params": params }).to_string()
+        Value::Object(m)
     }
-}
 
-impl<const D: usize> Sink<D> for ZenohSink {
-    fn frame(&mut self, frame: &Frame<D>) -> std::io::Result<()> {
+    fn attachment<const D: usize>(&self, frame: &Frame<D>) -> String {
+        json!({ "step": frame.step, "time": frame.time, "params": self.params_value() })
+            .to_string()
+    }
+
+    fn publish<const D: usize>(&mut self, frame: &Frame<D>) -> SinkResult {
         let bytes = encode_point_cloud(frame);
-        self.publisher
+        self.frames
             .put(bytes)
             .attachment(self.attachment(frame))
             .wait()
-            .map_err(|e| std::io::Error::other(format!("zenoh put: {e}")))?;
+            .map_err(|e| format!("zenoh put: {e}"))?;
         self.last_step = Some(frame.step);
         Ok(())
     }
 
-    fn wall_update(&mut self, update: &WallUpdate) -> std::io::Result<()> {
-        self.params = update.params.clone();
+    /// The stats of the last step (`docs/zenoh.md`).
+    fn stats_json(&self, rejected: usize, frames: usize) -> Value {
+        let Some((st, particles, step_seconds, wall)) = &self.last else {
+            return Value::Null;
+        };
+        json!({
+            "step": st.step,
+            "time": st.time,
+            "dt": st.dt,
+            "particles": particles,
+            "ppe_iterations": st.ppe_iterations,
+            "ppe_residual": st.ppe_residual,
+            "ppe_converged": st.ppe_converged,
+            "max_speed": st.max_speed,
+            "params": self.params_value(),
+            "wall_updates": wall,
+            "last_update": self.last_update,
+            "step_seconds": step_seconds,
+            "frame_publish_seconds": self.last_frame_seconds,
+            "frames": frames,
+            "rejected": rejected,
+            "lockstep": self.lockstep,
+        })
+    }
+}
+
+impl<const D: usize> Sink<D> for ZenohSink {
+    fn name(&self) -> String {
+        format!("zenoh {}", self.frames.key_expr())
+    }
+
+    fn begin(&mut self, info: &crate::io::RunInfo) -> SinkResult {
+        self.params = info
+            .params
+            .iter()
+            .map(|(d, v)| (d.name.clone(), v))
+            .collect();
         Ok(())
     }
 
-    fn finish(&mut self, frame: &Frame<D>, _summary: &Summary) -> std::io::Result<()> {
+    fn step(&mut self, view: &StepView<D>) -> SinkResult {
+        self.last = Some((
+            *view.stats,
+            view.particles.len(),
+            view.step_seconds,
+            view.wall_updates.clone(),
+        ));
+        Ok(())
+    }
+
+    fn frame(&mut self, frame: &Frame<D>) -> SinkResult {
+        let t = Instant::now();
+        self.publish(frame)?;
+        self.last_frame_seconds = t.elapsed().as_secs_f64();
+        let (rejected, frames) = {
+            let mut st = lock(&self.status);
+            st.frames += 1;
+            st.frame_seconds += self.last_frame_seconds;
+            (st.rejected, st.frames)
+        };
+        let stats = self.stats_json(rejected, frames);
+        self.stats
+            .put(stats.to_string())
+            .wait()
+            .map_err(|e| format!("zenoh put: {e}"))?;
+        lock(&self.status).stats = stats;
+        Ok(())
+    }
+
+    fn wall_update(&mut self, update: &WallUpdate) -> SinkResult {
+        self.params = update.params.clone();
+        self.last_update = Some(update.clone());
+        Ok(())
+    }
+
+    fn finish(&mut self, frame: &Frame<D>, _summary: &Summary) -> SinkResult {
         if self.last_step != Some(frame.step) {
-            Sink::<D>::frame(self, frame)?;
+            self.publish(frame)?;
         }
         Ok(())
     }

@@ -1,10 +1,11 @@
-//! The stepping loop of `imps serve`.
+//! The input loop of `imps serve`, over the shared stepping core ([`Runner`]).
 //!
-//! The loop owns the [`Simulation`] and its [`WallDriver`]. Zenoh callbacks run on
+//! The loop owns the runner (its simulation and wall driver). Zenoh callbacks run on
 //! Zenoh's threads and only send a [`Command`] over a channel; the loop drains the channel
 //! at every step boundary, so a parameter change always takes effect between two steps
 //! (all puts that arrived before the boundary are applied together, the last value of a
-//! parameter winning), and queries are answered from the loop's own state.
+//! parameter winning, through [`Runner::set_params`]), and queries are answered from the
+//! loop's own state. Frames and stats go out through the runner's [`ZenohSink`].
 //!
 //! Every input is checked before it touches the simulation; a rejected one is published
 //! on `imps/<NAME>/error` as `{"key", "payload", "reason"}` (a query also gets that JSON as
@@ -12,19 +13,19 @@
 
 use super::keys::KeySpace;
 use super::session::{config, SessionOptions};
-use super::sink::ZenohSink;
+use super::sink::{lock, Status, ZenohSink};
 use crate::geometry::{ParamError, Wall};
-use crate::io::summary::{RunFacts, StepTally, Summary};
-use crate::io::{Frame, Sink};
-use crate::mps::{Simulation, StepError, StepStats};
-use crate::run::{build_simulation, wall_driver};
+use crate::io::summary::Summary;
+use crate::mps::{Simulation, StepError};
+use crate::runner::{RunError, Runner};
 use crate::scene::{Scene, SceneError};
-use crate::wall_driver::{WallDriver, WallUpdate, WallUpdateStats};
+use crate::wall_driver::WallUpdateStats;
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::collections::VecDeque;
 use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
-use std::time::{Duration, Instant};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 use zenoh::bytes::Encoding;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
@@ -68,6 +69,8 @@ pub enum ServeError {
     Wall(#[from] ParamError),
     #[error("output: {0}")]
     Io(#[from] std::io::Error),
+    #[error("{0}")]
+    Run(#[from] RunError),
 }
 
 fn zerr(e: impl std::fmt::Display) -> ServeError {
@@ -133,43 +136,29 @@ pub fn serve(
     opts: &ServeOptions,
     on_ready: impl FnOnce(&Ready),
 ) -> Result<ServeSummary, ServeError> {
-    match scene.case.dimension {
-        2 => serve_dim::<2>(scene, opts, on_ready),
-        _ => serve_dim::<3>(scene, opts, on_ready),
-    }
+    crate::with_dimension!(scene.case.dimension, D => serve_dim::<D>(scene, opts, on_ready))
 }
 
 fn text(payload: &[u8]) -> String {
     String::from_utf8_lossy(payload).into_owned()
 }
 
-/// The loop's state besides the simulation.
+/// The loop's state besides the runner.
 struct Server<'s> {
     keys: KeySpace,
     scheduled: Vec<String>,
     lockstep: bool,
-    interval: usize,
     limit: Option<usize>,
     errors: Publisher<'s>,
-    stats_pub: Publisher<'s>,
-    /// Validated parameter values waiting for the next step boundary.
-    pending: Vec<(String, f64)>,
+    status: Arc<Mutex<Status>>,
     requests: VecDeque<StepRequest>,
-    rejected: usize,
-    params_applied: usize,
-    last_update: Option<WallUpdate>,
-    frames: usize,
-    frame_seconds: f64,
-    last_frame_seconds: f64,
-    step_seconds: f64,
-    last_step_seconds: f64,
     steps_done: usize,
 }
 
 impl Server<'_> {
     /// Publish a rejected input on the error key (and as the query's error reply).
     fn reject(&mut self, key: &str, payload: &[u8], reason: &str, query: Option<&Query>) {
-        self.rejected += 1;
+        lock(&self.status).rejected += 1;
         let msg = json!({ "key": key, "payload": text(payload), "reason": reason }).to_string();
         if let Some(q) = query {
             let _ = q
@@ -189,7 +178,7 @@ impl Server<'_> {
         self.requests.iter().map(|r| r.remaining).sum()
     }
 
-    fn handle<const D: usize>(&mut self, sim: &Simulation<D, Wall<D>>, cmd: Command) {
+    fn handle<const D: usize>(&mut self, runner: &mut Runner<D>, cmd: Command) {
         match cmd {
             Command::Param {
                 key,
@@ -200,16 +189,17 @@ impl Server<'_> {
                 if delete {
                     return self.reject(&key, &payload, "a delete is not a parameter value", None);
                 }
-                match self.check_param(sim, &name, &payload) {
-                    Ok(v) => {
-                        self.pending.retain(|(n, _)| *n != name);
-                        self.pending.push((name, v));
-                    }
-                    Err(reason) => self.reject(&key, &payload, &reason, None),
+                let queued = parse_number(&payload).and_then(|v| {
+                    runner
+                        .set_params(&[(name.clone(), v)])
+                        .map_err(|e| e.to_string())
+                });
+                if let Err(reason) = queued {
+                    self.reject(&key, &payload, &reason, None)
                 }
             }
             Command::Params(q) => {
-                let body = params_json(sim, &self.scheduled).to_string();
+                let body = params_json(runner.simulation(), &self.scheduled).to_string();
                 let _ = q
                     .reply(self.keys.params(), body)
                     .encoding(Encoding::APPLICATION_JSON)
@@ -244,30 +234,6 @@ impl Server<'_> {
         }
     }
 
-    /// A parameter value from the network: a number as text for a known, unscheduled
-    /// parameter, finite and in range (the checks of `Params::set`).
-    fn check_param<const D: usize>(
-        &self,
-        sim: &Simulation<D, Wall<D>>,
-        name: &str,
-        payload: &[u8],
-    ) -> Result<f64, String> {
-        let s = std::str::from_utf8(payload)
-            .map_err(|_| "payload is not UTF-8 text (expected a number as text, e.g. 0.41)")?
-            .trim();
-        let v: f64 = s
-            .parse()
-            .map_err(|_| format!("payload `{s}` is not a number (expected e.g. 0.41)"))?;
-        let mut params = sim.wall().params().clone();
-        params.set(name, v).map_err(|e| e.to_string())?;
-        if self.scheduled.iter().any(|p| p == name) {
-            return Err(format!(
-                "parameter `{name}` is driven by the case's [[schedule]]; serve the case with `--set schedule=[]` to control it"
-            ));
-        }
-        Ok(v)
-    }
-
     /// A step request: a positive whole number as text (empty: 1), only in lock-step mode
     /// and within the step limit.
     fn check_step(&self, payload: &[u8]) -> Result<usize, String> {
@@ -299,42 +265,80 @@ impl Server<'_> {
         Ok(n)
     }
 
-    fn stats_json<const D: usize>(
-        &self,
-        sim: &Simulation<D, Wall<D>>,
-        driver: &WallDriver,
-        st: &StepStats,
-    ) -> Value {
-        json!({
-            "step": st.step,
-            "time": st.time,
-            "dt": st.dt,
-            "particles": sim.particles().len(),
-            "ppe_iterations": st.ppe_iterations,
-            "ppe_residual": st.ppe_residual,
-            "ppe_converged": st.ppe_converged,
-            "max_speed": st.max_speed,
-            "params": param_values(sim),
-            "wall_updates": driver.stats,
-            "last_update": self.last_update,
-            "step_seconds": self.last_step_seconds,
-            "frame_publish_seconds": self.last_frame_seconds,
-            "frames": self.frames,
-            "rejected": self.rejected,
-            "lockstep": self.lockstep,
-        })
+    /// The loop: inputs at every step boundary, then a step of the runner, until the step
+    /// limit or the end of the inputs.
+    fn run<const D: usize>(
+        &mut self,
+        runner: &mut Runner<D>,
+        rx: &Receiver<Command>,
+    ) -> Result<(), ServeError> {
+        loop {
+            if self.steps_left() == Some(0) {
+                return Ok(());
+            }
+            // Drain what arrived before this boundary.
+            while let Ok(cmd) = rx.try_recv() {
+                self.handle(runner, cmd);
+            }
+            if self.lockstep && self.requests.is_empty() {
+                match rx.recv_timeout(Duration::from_millis(200)) {
+                    Ok(cmd) => self.handle(runner, cmd),
+                    Err(RecvTimeoutError::Timeout) => {}
+                    Err(RecvTimeoutError::Disconnected) => return Ok(()),
+                }
+                // Pending parameters wait for the next step, like in free-running mode.
+                continue;
+            }
+            // Controller changes, then the case's schedule; a change the wall refuses is
+            // rejected and the run goes on.
+            if let Err(e) = runner.apply_pending() {
+                match e {
+                    RunError::Wall(e) => {
+                        let key = self.keys.param("*");
+                        self.reject(&key, &[], &e.to_string(), None);
+                    }
+                    e => return Err(e.into()),
+                }
+            }
+            let st = match runner.step() {
+                Ok(st) => st,
+                Err(e) => {
+                    // Not an input to reject: the run ends (the runner has finished its
+                    // sinks), and says why on the error key.
+                    let msg = json!({ "key": null, "payload": null, "reason": format!("the run ended: {e}") });
+                    let _ = self.errors.put(msg.to_string()).wait();
+                    return Err(e.into());
+                }
+            };
+            self.steps_done += 1;
+            let mut request_done = false;
+            if let Some(r) = self.requests.front_mut() {
+                r.remaining -= 1;
+                request_done = r.remaining == 0;
+            }
+            if request_done {
+                // The frame of the step that completes a request, also off the interval.
+                runner.frame()?;
+                if let Some(q) = self.requests.pop_front().and_then(|r| r.query) {
+                    let stats = lock(&self.status).stats.clone();
+                    let body = json!({ "step": st.step, "stats": stats }).to_string();
+                    let _ = q
+                        .reply(self.keys.step(), body)
+                        .encoding(Encoding::APPLICATION_JSON)
+                        .wait();
+                }
+            }
+        }
     }
 }
 
-/// `{name: value}` of the wall parameters.
-fn param_values<const D: usize>(sim: &Simulation<D, Wall<D>>) -> Value {
-    let m: serde_json::Map<String, Value> = sim
-        .wall()
-        .params()
-        .iter()
-        .map(|(d, v)| (d.name.clone(), json!(v)))
-        .collect();
-    Value::Object(m)
+/// A number as text (e.g. `0.41`).
+fn parse_number(payload: &[u8]) -> Result<f64, String> {
+    let s = std::str::from_utf8(payload)
+        .map_err(|_| "payload is not UTF-8 text (expected a number as text, e.g. 0.41)")?
+        .trim();
+    s.parse()
+        .map_err(|_| format!("payload `{s}` is not a number (expected e.g. 0.41)"))
 }
 
 /// `{name: {"value", "min", "max", "scheduled"}}` (`min` / `max` only where set).
@@ -420,211 +424,73 @@ fn serve_dim<const D: usize>(
     on_ready: impl FnOnce(&Ready),
 ) -> Result<ServeSummary, ServeError> {
     let keys = KeySpace::new(&opts.name).map_err(ServeError::Name)?;
-    let (mut sim, pre) = build_simulation::<D>(scene)?;
-    let mut driver = wall_driver(scene, &sim, pre.as_ref());
+    let mut runner = Runner::<D>::new(scene)?;
     let interval = match opts.interval {
         Some(n) => n.max(1),
-        None if scene.case.output.interval > 0 => scene.case.output.interval,
+        None if runner.interval() > 0 => runner.interval(),
         None => DEFAULT_INTERVAL,
     };
+    runner.set_interval(interval);
     let session = zenoh::open(config(&opts.session).map_err(ServeError::Zenoh)?)
         .wait()
         .map_err(zerr)?;
-    let block = |key: String| {
-        session
-            .declare_publisher(key)
-            .congestion_control(CongestionControl::Block)
-    };
-    let errors = block(keys.error())
+    let errors = session
+        .declare_publisher(keys.error())
+        .congestion_control(CongestionControl::Block)
         .encoding(Encoding::APPLICATION_JSON)
         .wait()
         .map_err(zerr)?;
-    let stats_pub = block(keys.stats())
-        .encoding(Encoding::APPLICATION_JSON)
-        .wait()
-        .map_err(zerr)?;
-    let params0: Vec<(String, f64)> = sim
-        .wall()
-        .params()
-        .iter()
-        .map(|(d, v)| (d.name.clone(), v))
-        .collect();
-    let mut sinks: Vec<Box<dyn Sink<D>>> = vec![Box::new(
-        ZenohSink::new(&session, keys.frame(), params0).map_err(zerr)?,
-    )];
+    let status = Arc::new(Mutex::new(Status::default()));
+    let sink = ZenohSink::new(&session, &keys, Arc::clone(&status), opts.lockstep);
+    runner.add_sink(Box::new(sink.map_err(zerr)?));
     let (tx, rx): (Sender<Command>, Receiver<Command>) = channel();
     let inputs = declare_inputs(&session, &keys, &tx)?;
     drop(tx);
     let mut srv = Server {
         keys: keys.clone(),
-        scheduled: scene
-            .case
-            .schedule
-            .iter()
-            .map(|s| s.param.clone())
-            .collect(),
+        scheduled: runner.info().scheduled.clone(),
         lockstep: opts.lockstep,
-        interval,
         limit: opts.steps,
         errors,
-        stats_pub,
-        pending: Vec::new(),
+        status: Arc::clone(&status),
         requests: VecDeque::new(),
-        rejected: 0,
-        params_applied: 0,
-        last_update: None,
-        frames: 0,
-        frame_seconds: 0.0,
-        last_frame_seconds: 0.0,
-        step_seconds: 0.0,
-        last_step_seconds: 0.0,
         steps_done: 0,
     };
     on_ready(&Ready {
         prefix: keys.prefix().to_string(),
         listen: opts.session.listen_endpoints(),
         connect: opts.session.connect.clone(),
-        particles: sim.particles().len(),
+        particles: runner.simulation().particles().len(),
         lockstep: opts.lockstep,
         interval,
     });
-    let jump_interval = |sim: &Simulation<D, Wall<D>>| {
-        if sim.settings().effects.moving_wall {
-            sim.settings().dt
-        } else {
-            0.0
-        }
-    };
-    let mut tally = StepTally::default();
-    let t_run = Instant::now();
-    loop {
-        if srv.steps_left() == Some(0) {
-            break;
-        }
-        // Drain what arrived before this boundary.
-        while let Ok(cmd) = rx.try_recv() {
-            srv.handle(&sim, cmd);
-        }
-        if srv.lockstep && srv.requests.is_empty() {
-            match rx.recv_timeout(Duration::from_millis(200)) {
-                Ok(cmd) => srv.handle(&sim, cmd),
-                Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => break,
-            }
-            // Pending parameters wait for the next step, like in free-running mode.
-            continue;
-        }
-        // Controller changes, then the case's schedule.
-        if !srv.pending.is_empty() {
-            let changes = std::mem::take(&mut srv.pending);
-            let dt = jump_interval(&sim);
-            match driver.set_params(&mut sim, &changes, dt) {
-                Ok(update) => {
-                    srv.params_applied += changes.len();
-                    for s in sinks.iter_mut() {
-                        s.wall_update(&update)?;
-                    }
-                    srv.last_update = Some(update);
-                }
-                Err(e) => {
-                    let key = srv.keys.param("*");
-                    srv.reject(&key, &[], &e.to_string(), None);
-                }
-            }
-        }
-        if let Some(update) = driver.before_step(&mut sim)? {
-            for s in sinks.iter_mut() {
-                s.wall_update(&update)?;
-            }
-            srv.last_update = Some(update);
-        }
-        let t0 = Instant::now();
-        let st = match sim.step() {
-            Ok(st) => st,
-            Err(e) => {
-                // Not an input to reject: the run ends, and says why on the error key.
-                let msg = json!({ "key": null, "payload": null, "reason": format!("the run ended: {e}") });
-                let _ = srv.errors.put(msg.to_string()).wait();
-                return Err(e.into());
-            }
-        };
-        srv.last_step_seconds = t0.elapsed().as_secs_f64();
-        srv.step_seconds += srv.last_step_seconds;
-        srv.steps_done += 1;
-        tally.add(&st);
-        let mut request_done = false;
-        if let Some(r) = srv.requests.front_mut() {
-            r.remaining -= 1;
-            request_done = r.remaining == 0;
-        }
-        let on_interval = st.step % srv.interval == 0;
-        if on_interval || request_done {
-            let t = Instant::now();
-            let frame = Frame::of(&sim);
-            for s in sinks.iter_mut() {
-                s.frame(&frame)?;
-            }
-            srv.last_frame_seconds = t.elapsed().as_secs_f64();
-            srv.frame_seconds += srv.last_frame_seconds;
-            srv.frames += 1;
-            let stats = srv.stats_json(&sim, &driver, &st).to_string();
-            let _ = srv.stats_pub.put(stats).wait();
-        }
-        if request_done {
-            if let Some(r) = srv.requests.pop_front() {
-                if let Some(q) = r.query {
-                    let body = json!({
-                        "step": st.step,
-                        "stats": srv.stats_json(&sim, &driver, &st),
-                    })
-                    .to_string();
-                    let _ = q
-                        .reply(srv.keys.step(), body)
-                        .encoding(Encoding::APPLICATION_JSON)
-                        .wait();
-                }
-            }
-        }
-    }
-    let wall_seconds = t_run.elapsed().as_secs_f64();
+    runner.begin()?;
+    let looped = srv.run(&mut runner, &rx);
     // Requests that can no longer be served, and queries still queued, get an answer.
     while let Ok(cmd) = rx.try_recv() {
-        srv.handle(&sim, cmd);
+        srv.handle(&mut runner, cmd);
     }
     for r in std::mem::take(&mut srv.requests) {
         let key = srv.keys.step();
         srv.reject(&key, &[], "the run ended (--steps limit)", r.query.as_ref());
     }
-    let steps = srv.steps_done;
-    let run = Summary::of(
-        &sim,
-        &tally,
-        RunFacts {
-            case: scene.name.clone(),
-            wall_seconds,
-            step_seconds: srv.step_seconds,
-            precompute: pre.map(|p| p.summary),
-            wall_updates: Some(driver.stats.clone()),
-            error: None,
-        },
-    );
-    let frame = Frame::of(&sim);
-    for sink in sinks.iter_mut() {
-        sink.finish(&frame, &run)?;
-    }
+    let finished = runner.finish();
     drop(inputs);
-    drop(sinks);
     let _ = session.close().wait();
+    looped?;
+    let run = finished?.summary;
+    let steps = srv.steps_done;
+    let st = lock(&status);
     Ok(ServeSummary {
         steps,
-        frames: srv.frames,
-        frame_seconds: srv.frame_seconds,
-        frame_seconds_per_frame: srv.frame_seconds / srv.frames.max(1) as f64,
-        frame_seconds_per_step: srv.frame_seconds / steps.max(1) as f64,
-        step_seconds: srv.step_seconds,
-        params_applied: srv.params_applied,
-        rejected: srv.rejected,
-        wall_updates: driver.stats.clone(),
+        frames: st.frames,
+        frame_seconds: st.frame_seconds,
+        frame_seconds_per_frame: st.frame_seconds / st.frames.max(1) as f64,
+        frame_seconds_per_step: st.frame_seconds / steps.max(1) as f64,
+        step_seconds: runner.step_seconds(),
+        params_applied: runner.params_applied(),
+        rejected: st.rejected,
+        wall_updates: runner.wall_stats().clone(),
         run,
     })
 }

@@ -1,0 +1,178 @@
+//! A simulation's state apart from its workspace: what a checkpoint, an FMU's
+//! `fmi3GetFMUState` and a replayable run save. [`SimState`] holds the particles (with
+//! their stable ids), the step, time and current `dt`, the wall parameters, the `C_m`
+//! grid, and the wall samples the next step's viscosity reads (the step computes them at
+//! the predicted positions `x*` and uses them once more at the start of the next step).
+//! Everything else (neighbour lists, pair list, PPE matrix, scratch, timers) is workspace,
+//! rebuilt by [`crate::mps::Simulation::restore`]; restoring and stepping gives the same
+//! bits as never having saved.
+//!
+//! [`SimState::to_bytes`] / [`SimState::from_bytes`] serialise a state with `postcard`
+//! (every `f64` as its 8 bytes, so NaN and infinities survive too).
+
+use super::wall_terms::WallSample;
+use super::Particles;
+use crate::boundary::corrected::GridParts;
+use crate::boundary::{CorrectionGrid, FlatWallValues};
+use crate::geometry::Vector;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// The state of a simulation at a step boundary.
+#[derive(Clone, Debug)]
+pub struct SimState<const D: usize> {
+    pub step: usize,
+    pub time: f64,
+    /// The next step's time step (differs from the case's under a CFL limit).
+    pub dt: f64,
+    pub particles: Particles<D>,
+    pub wall_samples: Vec<WallSample<D>>,
+    /// The wall parameters by name.
+    pub params: Vec<(String, f64)>,
+    /// The corrected model's `C_m` grid (shared with the simulation, not copied).
+    pub correction: Option<Arc<CorrectionGrid<D>>>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum StateError {
+    #[error("saved state: {0}")]
+    Inconsistent(String),
+    #[error("saved state: cannot decode: {0}")]
+    Decode(String),
+}
+
+/// Format version of [`SimState::to_bytes`].
+const FORMAT: u32 = 1;
+
+/// The serialised form: every vector flattened.
+#[derive(Serialize, Deserialize)]
+struct Flat {
+    format: u32,
+    dimension: usize,
+    step: usize,
+    time: f64,
+    dt: f64,
+    position: Vec<f64>,
+    velocity: Vec<f64>,
+    pressure: Vec<f64>,
+    number_density: Vec<f64>,
+    surface: Vec<bool>,
+    id: Vec<u32>,
+    /// Per particle: distance, normal (D), correction, then the five wall values.
+    wall_samples: Vec<f64>,
+    params: Vec<(String, f64)>,
+    correction: Option<GridParts>,
+}
+
+fn flatten<const D: usize>(v: &[Vector<D>]) -> Vec<f64> {
+    v.iter().flat_map(|x| x.iter().copied()).collect()
+}
+
+fn unflatten<const D: usize>(v: &[f64], what: &str) -> Result<Vec<Vector<D>>, StateError> {
+    if v.len() % D != 0 {
+        return Err(StateError::Inconsistent(format!(
+            "{what}: {} numbers are not whole {D}-vectors",
+            v.len()
+        )));
+    }
+    Ok(v.chunks_exact(D)
+        .map(|c| Vector::<D>::from_fn(|k, _| c[k]))
+        .collect())
+}
+
+impl<const D: usize> SimState<D> {
+    /// The identity of the state's `C_m` grid ([`CorrectionGrid::fingerprint`]).
+    pub fn grid_identity(&self) -> Option<u64> {
+        self.correction.as_ref().map(|g| g.fingerprint())
+    }
+
+    /// The state as bytes (`postcard`).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let p = &self.particles;
+        let stride = D + 7;
+        let mut ws = Vec::with_capacity(stride * self.wall_samples.len());
+        for s in &self.wall_samples {
+            let v = &s.values;
+            ws.push(s.distance);
+            ws.extend(s.normal.iter().copied());
+            ws.extend([s.correction, v.density, v.first_moment, v.gradient]);
+            ws.extend([v.t_nn, v.t_tt]);
+        }
+        let flat = Flat {
+            format: FORMAT,
+            dimension: D,
+            step: self.step,
+            time: self.time,
+            dt: self.dt,
+            position: flatten(&p.position),
+            velocity: flatten(&p.velocity),
+            pressure: p.pressure.clone(),
+            number_density: p.number_density.clone(),
+            surface: p.surface.clone(),
+            id: p.id.clone(),
+            wall_samples: ws,
+            params: self.params.clone(),
+            correction: self.correction.as_ref().map(|g| g.to_parts()),
+        };
+        postcard::to_allocvec(&flat).expect("a state always serialises")
+    }
+
+    /// A state from [`SimState::to_bytes`], checked for its dimension and consistency.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, StateError> {
+        let f: Flat = postcard::from_bytes(bytes).map_err(|e| StateError::Decode(e.to_string()))?;
+        if f.format != FORMAT {
+            return Err(StateError::Decode(format!(
+                "format {} (this build reads {FORMAT})",
+                f.format
+            )));
+        }
+        if f.dimension != D {
+            return Err(StateError::Inconsistent(format!(
+                "a {}D state cannot restore a {D}D simulation",
+                f.dimension
+            )));
+        }
+        let stride = D + 7;
+        if f.wall_samples.len() % stride != 0 {
+            return Err(StateError::Inconsistent("wall samples are not whole".into()));
+        }
+        let wall_samples = f
+            .wall_samples
+            .chunks_exact(stride)
+            .map(|c| WallSample {
+                distance: c[0],
+                normal: Vector::<D>::from_fn(|k, _| c[1 + k]),
+                correction: c[D + 1],
+                values: FlatWallValues {
+                    density: c[D + 2],
+                    first_moment: c[D + 3],
+                    gradient: c[D + 4],
+                    t_nn: c[D + 5],
+                    t_tt: c[D + 6],
+                },
+            })
+            .collect();
+        let correction = match f.correction {
+            Some(g) => Some(Arc::new(
+                CorrectionGrid::from_parts(g).map_err(StateError::Inconsistent)?,
+            )),
+            None => None,
+        };
+        Ok(Self {
+            step: f.step,
+            time: f.time,
+            dt: f.dt,
+            particles: Particles {
+                position: unflatten(&f.position, "positions")?,
+                velocity: unflatten(&f.velocity, "velocities")?,
+                pressure: f.pressure,
+                number_density: f.number_density,
+                surface: f.surface,
+                id: f.id,
+            },
+            wall_samples,
+            params: f.params,
+            correction,
+        })
+    }
+}

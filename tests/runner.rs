@@ -1,0 +1,147 @@
+//! The stepping core (`imps::runner::Runner`): a saved state restored into a new runner
+//! continues bit for bit as the run it was saved from (in memory and through its bytes),
+//! and two runners of different cases step at once in one process without touching each
+//! other.
+
+use imps::io::csv::FinalCsv;
+use imps::io::summary::Summary;
+use imps::io::{Frame, Sink, SinkResult, StepView};
+use imps::mps::SimState;
+use imps::runner::Runner;
+use imps::scene::Scene;
+use std::path::{Path, PathBuf};
+
+fn scene(case: &str, overrides: &[(&str, &str)]) -> Scene {
+    let o: Vec<(String, String)> = overrides
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    Scene::load(Path::new(case), &o).unwrap()
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Every step's fields as bits: position, velocity, pressure, number density, id.
+#[derive(Default)]
+struct Trace {
+    steps: Vec<(usize, Vec<u64>)>,
+}
+
+impl<const D: usize> Sink<D> for Trace {
+    fn name(&self) -> String {
+        "trace".into()
+    }
+    fn step(&mut self, v: &StepView<D>) -> SinkResult {
+        let p = v.particles;
+        let mut bits = Vec::with_capacity(p.len() * (2 * D + 3));
+        for i in 0..p.len() {
+            bits.extend(p.position[i].iter().map(|x| x.to_bits()));
+            bits.extend(p.velocity[i].iter().map(|x| x.to_bits()));
+            bits.push(p.pressure[i].to_bits());
+            bits.push(p.number_density[i].to_bits());
+            bits.push(u64::from(p.id[i]));
+        }
+        self.steps.push((v.stats.step, bits));
+        Ok(())
+    }
+    fn finish(&mut self, _f: &Frame<D>, _s: &Summary) -> SinkResult {
+        Ok(())
+    }
+}
+
+/// Run `runner` `steps` steps with a trace and a `final.csv` averaged after `avg_from`;
+/// returns the trace and the CSV's bytes.
+fn finish_run<const D: usize>(
+    mut runner: Runner<D>,
+    steps: usize,
+    avg_from: usize,
+    dir: &Path,
+) -> (Vec<(usize, Vec<u64>)>, Vec<u8>) {
+    let csv = dir.join("final.csv");
+    runner.add_sink(Box::new(Trace::default()));
+    runner.add_sink(Box::new(FinalCsv::<D>::new(csv.clone()).with_average(avg_from)));
+    runner.run_steps(steps).unwrap();
+    let mut done = runner.finish().unwrap();
+    let trace = done.take_sink::<Trace>().unwrap().steps;
+    (trace, std::fs::read(csv).unwrap())
+}
+
+/// The piston tank while the piston moves (it starts at step 400): the corrected model's
+/// grid is refreshed after the save, in the original run and in the restored one.
+#[test]
+fn a_restored_state_continues_bit_for_bit() {
+    let sc = scene("cases/piston_tank.toml", &[]);
+    let (save_at, more) = (410, 40);
+    let mut a = Runner::<2>::new(&sc).unwrap();
+    a.run_steps(save_at).unwrap();
+    let saved: SimState<2> = a.state();
+    let bytes = saved.to_bytes();
+    let id_before = saved.grid_identity().expect("corrected model has a grid");
+    let (trace_a, csv_a) = finish_run(a, more, save_at + 20, &out_dir("restore_a"));
+
+    // In memory: the state shares the grid the original run has since refreshed.
+    let b = Runner::<2>::restore(&sc, saved).unwrap();
+    assert_eq!(b.simulation().step_count(), save_at);
+    let (trace_b, csv_b) = finish_run(b, more, save_at + 20, &out_dir("restore_b"));
+
+    // Through bytes, from a file.
+    let file = out_dir("restore_c").join("state.bin");
+    std::fs::write(&file, &bytes).unwrap();
+    let c = Runner::<2>::restore_file(&sc, &file).unwrap();
+    assert_eq!(c.state().grid_identity(), Some(id_before));
+    let (trace_c, csv_c) = finish_run(c, more, save_at + 20, &out_dir("restore_c"));
+
+    assert_eq!(trace_a.len(), more);
+    assert_eq!(trace_a.first().map(|t| t.0), Some(save_at + 1));
+    for (k, ((a, b), c)) in trace_a.iter().zip(&trace_b).zip(&trace_c).enumerate() {
+        assert!(a == b, "in-memory restore differs at step {} ({k})", a.0);
+        assert!(a == c, "restore from bytes differs at step {} ({k})", a.0);
+    }
+    assert_eq!(csv_a, csv_b, "final.csv differs after an in-memory restore");
+    assert_eq!(csv_a, csv_c, "final.csv differs after a restore from bytes");
+    let text = String::from_utf8(csv_a).unwrap();
+    assert!(text.starts_with("x,y,vx,vy,p,n,p_avg,x_avg,y_avg,id\n"));
+}
+
+/// A state of one dimension or case is refused with a message, not a panic.
+#[test]
+fn a_state_of_another_case_is_refused() {
+    let sphere = scene("cases/hydrostatic_sphere.toml", &[("wall.model", "flat")]);
+    let circle = scene("cases/hydrostatic_circle.toml", &[("wall.model", "flat")]);
+    let s3 = Runner::<3>::new(&sphere).unwrap().state();
+    let e = SimState::<2>::from_bytes(&s3.to_bytes()).unwrap_err();
+    assert!(e.to_string().contains("3D state"), "{e}");
+    let e = SimState::<2>::from_bytes(b"not a state").unwrap_err();
+    assert!(e.to_string().contains("decode"), "{e}");
+    // Another case's particles: the counts differ from the case's field lengths only if
+    // corrupted, so a state of another 2D case restores (it is a state, not a case), but a
+    // corrected case needs its grid.
+    let flat_state = Runner::<2>::new(&circle).unwrap().state();
+    let corrected = scene("cases/hydrostatic_circle.toml", &[]);
+    let e = Runner::<2>::restore(&corrected, flat_state).err().unwrap();
+    assert!(e.to_string().contains("C_m grid"), "{e}");
+}
+
+/// Two runners of different cases (2D and 3D) stepped at once on two threads give the
+/// same bits as each run alone.
+#[test]
+fn two_runners_step_at_once_in_one_process() {
+    let dam = scene("cases/dam_break_2d.toml", &[]);
+    let sphere = scene("cases/hydrostatic_sphere.toml", &[("wall.model", "flat")]);
+    let run2 = |dir: &str| finish_run(Runner::<2>::new(&dam).unwrap(), 60, 40, &out_dir(dir));
+    let run3 = |dir: &str| finish_run(Runner::<3>::new(&sphere).unwrap(), 30, 20, &out_dir(dir));
+    let (alone2, alone3) = (run2("alone2"), run3("alone3"));
+    let (both2, both3) = std::thread::scope(|s| {
+        let h2 = s.spawn(|| run2("both2"));
+        let h3 = s.spawn(|| run3("both3"));
+        (h2.join().unwrap(), h3.join().unwrap())
+    });
+    assert!(alone2 == both2, "the 2D run changed when run beside the 3D one");
+    assert!(alone3 == both3, "the 3D run changed when run beside the 2D one");
+    assert_eq!(alone2.0.len(), 60);
+    assert_eq!(alone3.0.len(), 30);
+}
