@@ -12,6 +12,7 @@ use crate::io::csv::FinalCsv;
 use crate::io::summary::{Summary, SummaryJson};
 use crate::io::{AnyDimSink, Sink};
 use crate::mps::Simulation;
+use crate::scene::plan::OutputPlan;
 use crate::scene::Scene;
 use std::path::PathBuf;
 
@@ -78,8 +79,8 @@ pub struct Resolved {
 
 /// The options in effect: flags first, then the case's `[output]`.
 pub fn resolve(scene: &Scene, opts: &RunOptions) -> Resolved {
-    let o = &scene.case.output;
-    let steps = opts.steps.unwrap_or(scene.case.numerics.steps);
+    let o = OutputPlan::of(scene);
+    let steps = opts.steps.unwrap_or(o.steps);
     let average_last = if opts.average_last > 0 {
         opts.average_last
     } else {
@@ -88,7 +89,7 @@ pub fn resolve(scene: &Scene, opts: &RunOptions) -> Resolved {
     Resolved {
         steps,
         average_last: average_last.min(steps),
-        out: opts.out.clone().or_else(|| o.dir.as_ref().map(PathBuf::from)),
+        out: opts.out.clone().or(o.dir),
     }
 }
 

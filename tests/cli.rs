@@ -40,12 +40,24 @@ fn run_writes_final_csv_and_summary() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let csv = std::fs::read_to_string(out.join("final.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("x,y,vx,vy,p,n,p_avg"));
+    // The contract columns first, then the averages and the id (appended, never reordered).
+    assert_eq!(lines.next(), Some("x,y,vx,vy,p,n,p_avg,x_avg,y_avg,id"));
     let rows: Vec<&str> = lines.collect();
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["steps"], 30);
     assert_eq!(rows.len() as u64, s["particles"].as_u64().unwrap());
-    assert!(rows.iter().all(|r| r.split(',').count() == 7));
+    assert!(rows.iter().all(|r| r.split(',').count() == 10));
+    // Ids are the particles 0..n, each once; the averaged position is near the final one.
+    let mut ids: Vec<u64> = rows
+        .iter()
+        .map(|r| r.rsplit(',').next().unwrap().parse().unwrap())
+        .collect();
+    ids.sort_unstable();
+    assert!(ids.iter().enumerate().all(|(k, &i)| k as u64 == i));
+    for r in &rows {
+        let v: Vec<f64> = r.split(',').map(|c| c.parse().unwrap()).collect();
+        assert!((v[0] - v[7]).abs() < 0.01 && (v[1] - v[8]).abs() < 0.01, "{r}");
+    }
     for key in [
         "wall_seconds",
         "ppe_iterations_mean",
@@ -79,7 +91,7 @@ fn run_without_average_has_the_plain_columns() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let csv = std::fs::read_to_string(out.join("final.csv")).unwrap();
-    assert_eq!(csv.lines().next(), Some("x,y,vx,vy,p,n"));
+    assert_eq!(csv.lines().next(), Some("x,y,vx,vy,p,n,id"));
     assert_eq!(
         read_json(&out.join("summary.json"))["wall_model"],
         "corrected"
@@ -123,6 +135,10 @@ fn expect_error_in(case: &str, name: &str, from: &str, to: &str, needle: &str) {
     let dir = tmp(name);
     let path = dir.join("case.toml");
     std::fs::write(&path, text).unwrap();
+    // `imps run` refuses it with the same status before stepping.
+    let o = imps(&["run", path.to_str().unwrap(), "-q", "--steps", "1"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "run, {name}: {err}");
     let o = imps(&["check", path.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{name}: {err}");

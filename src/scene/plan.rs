@@ -18,9 +18,12 @@ pub struct PrecomputePlan<const D: usize> {
     pub region: Aabb<D>,
 }
 
-/// The outputs a case file asks for (`[output]`); command-line flags override them.
+/// The run length and the outputs a case file asks for (`numerics.steps`, `[output]`);
+/// command-line flags override them.
 #[derive(Clone, Debug, Default)]
 pub struct OutputPlan {
+    /// Steps of a run.
+    pub steps: usize,
     /// Steps between frames (0: only the final state).
     pub interval: usize,
     pub dir: Option<PathBuf>,
@@ -31,6 +34,7 @@ impl OutputPlan {
     pub fn of(scene: &Scene) -> Self {
         let o = &scene.case.output;
         Self {
+            steps: scene.case.numerics.steps,
             interval: o.interval,
             dir: o.dir.as_ref().map(PathBuf::from),
             average_last: o.average_last,
