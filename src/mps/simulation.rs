@@ -208,6 +208,31 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     pub fn last_stats(&self) -> StepStats {
         self.last
     }
+    /// The PPE matrix of the last step (empty before the first): one row per unknown, the
+    /// particles not flagged as free surface in particle order, assembled at `x*`.
+    pub fn ppe_matrix(&self) -> &crate::linsolve::CsrMatrix {
+        &self.matrix
+    }
+    /// The pressure-gradient acceleration `-<grad p>_i / rho` plus its wall part that the
+    /// step's correction would apply for the per-particle `pressure`, with the pairs and
+    /// wall samples of the last density update (the constructor's, or the last step's at
+    /// `x*`) and the current step's gravity (of the mirror wall term). Read-only; for tests.
+    pub fn pressure_acceleration(&self, pressure: &[f64]) -> Vec<Vector<D>> {
+        assert_eq!(pressure.len(), self.particles.len());
+        let gradient = Gradient::new(
+            &self.settings,
+            self.constants.n0,
+            self.gravity(),
+            &self.particles.position,
+            pressure,
+            &self.pairs,
+            &self.wall_samples,
+        );
+        (0..pressure.len())
+            .into_par_iter()
+            .map(|i| gradient.at(i))
+            .collect()
+    }
 
     /// Replace the wall (a parameter changed) together with its recomputed `C_m` grid;
     /// the next step uses both.
@@ -684,62 +709,21 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// correction `v += dt a`, `x += dt^2 a`.
     fn correct(&mut self, g: Vector<D>) {
         let s = &self.settings;
-        let (rho, dt, l, re) = (s.density, s.dt, s.spacing, s.re);
-        let n0 = self.constants.n0;
-        let coef = D as f64 / (rho * n0);
-        let mirror = s.wall_gradient == WallGradient::Mirror;
-        let (pos, pres) = (&self.particles.position, &self.particles.pressure);
-        let (pairs, ws) = (&self.pairs, &self.wall_samples);
+        let dt = s.dt;
+        let gradient = Gradient::new(
+            s,
+            self.constants.n0,
+            g,
+            &self.particles.position,
+            &self.particles.pressure,
+            &self.pairs,
+            &self.wall_samples,
+        );
         let acc = &mut self.scratch;
-        // Without NaN and `-0` the minimum is the same whatever the order (see
-        // `min_within`); with them `f64::min` in the neighbours' order, as always.
-        let plain = pres.chunks(256).all(|c| {
-            c.iter().fold(true, |ok, p| {
-                ok & !(p.is_nan() || (*p == 0.0 && p.is_sign_negative()))
-            })
-        });
         self.timers.time("gradient", || {
-            // One pass per particle: its minimum pressure `phat_i` over the neighbours
-            // within `re`, then its gradient (the squared distances are the pair list's,
-            // computed at the same positions).
-            acc.par_iter_mut().enumerate().for_each(|(i, out)| {
-                let xi = pos[i];
-                let (near, weights, dist2) = pairs.with_dist2(i);
-                let ph = if plain {
-                    min_within(pres[i], near, dist2, re * re, pres)
-                } else {
-                    let mut ph = pres[i];
-                    for (&j, &r2) in near.iter().zip(dist2) {
-                        if r2 < re * re {
-                            ph = ph.min(pres[j as usize]);
-                        }
-                    }
-                    ph
-                };
-                let mut sum = Vector::<D>::zeros();
-                for ((&j, &w), &r2) in near.iter().zip(weights).zip(dist2) {
-                    if r2 < re * re {
-                        let j = j as usize;
-                        sum += (pos[j] - xi) * ((pres[j] - ph) * w / r2);
-                    }
-                }
-                let mut a = -sum * coef;
-                let wsi = &ws[i];
-                if wsi.near() {
-                    let nrm = wsi.normal;
-                    if mirror {
-                        let v = &wsi.values;
-                        let gn = g.dot(&nrm);
-                        let tg = nrm * (v.t_nn * gn) + (g - nrm * gn) * v.t_tt;
-                        a -= (nrm * ((pres[i] - ph) * v.gradient) + tg * rho) * coef;
-                    }
-                    let d = wsi.distance;
-                    if d < l {
-                        a += nrm * ((l - d) / (dt * dt));
-                    }
-                }
-                *out = a;
-            });
+            acc.par_iter_mut()
+                .enumerate()
+                .for_each(|(i, out)| *out = gradient.at(i));
         });
         let acc = &self.scratch;
         let damp = if self.step < s.settle_steps {
@@ -782,6 +766,104 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                     && p.number_density[i].is_finite())
             })
             .count()
+    }
+}
+
+/// The pressure-gradient acceleration of one particle (the correction's, see
+/// [`Simulation::pressure_acceleration`]): the fluid part with the minimum pressure
+/// `phat_i`, the mirror wall part and the wall push.
+struct Gradient<'a, const D: usize> {
+    rho: f64,
+    dt: f64,
+    l: f64,
+    re: f64,
+    coef: f64,
+    mirror: bool,
+    /// No NaN and no `-0` among the pressures (see [`min_within`]).
+    plain: bool,
+    g: Vector<D>,
+    pos: &'a [Vector<D>],
+    pres: &'a [f64],
+    pairs: &'a NearPairs,
+    ws: &'a [WallSample<D>],
+}
+
+impl<'a, const D: usize> Gradient<'a, D> {
+    fn new(
+        s: &Settings<D>,
+        n0: f64,
+        g: Vector<D>,
+        pos: &'a [Vector<D>],
+        pres: &'a [f64],
+        pairs: &'a NearPairs,
+        ws: &'a [WallSample<D>],
+    ) -> Self {
+        // Without NaN and `-0` the minimum is the same whatever the order (see
+        // `min_within`); with them `f64::min` in the neighbours' order, as always.
+        let plain = pres.chunks(256).all(|c| {
+            c.iter().fold(true, |ok, p| {
+                ok & !(p.is_nan() || (*p == 0.0 && p.is_sign_negative()))
+            })
+        });
+        Self {
+            rho: s.density,
+            dt: s.dt,
+            l: s.spacing,
+            re: s.re,
+            coef: D as f64 / (s.density * n0),
+            mirror: s.wall_gradient == WallGradient::Mirror,
+            plain,
+            g,
+            pos,
+            pres,
+            pairs,
+            ws,
+        }
+    }
+
+    /// One pass per particle: its minimum pressure `phat_i` over the neighbours within
+    /// `re`, then its gradient (the squared distances are the pair list's, computed at the
+    /// same positions).
+    #[inline]
+    fn at(&self, i: usize) -> Vector<D> {
+        let (pos, pres, re) = (self.pos, self.pres, self.re);
+        let (rho, dt, l, coef, g) = (self.rho, self.dt, self.l, self.coef, self.g);
+        let xi = pos[i];
+        let (near, weights, dist2) = self.pairs.with_dist2(i);
+        let ph = if self.plain {
+            min_within(pres[i], near, dist2, re * re, pres)
+        } else {
+            let mut ph = pres[i];
+            for (&j, &r2) in near.iter().zip(dist2) {
+                if r2 < re * re {
+                    ph = ph.min(pres[j as usize]);
+                }
+            }
+            ph
+        };
+        let mut sum = Vector::<D>::zeros();
+        for ((&j, &w), &r2) in near.iter().zip(weights).zip(dist2) {
+            if r2 < re * re {
+                let j = j as usize;
+                sum += (pos[j] - xi) * ((pres[j] - ph) * w / r2);
+            }
+        }
+        let mut a = -sum * coef;
+        let wsi = &self.ws[i];
+        if wsi.near() {
+            let nrm = wsi.normal;
+            if self.mirror {
+                let v = &wsi.values;
+                let gn = g.dot(&nrm);
+                let tg = nrm * (v.t_nn * gn) + (g - nrm * gn) * v.t_tt;
+                a -= (nrm * ((pres[i] - ph) * v.gradient) + tg * rho) * coef;
+            }
+            let d = wsi.distance;
+            if d < l {
+                a += nrm * ((l - d) / (dt * dt));
+            }
+        }
+        a
     }
 }
 
