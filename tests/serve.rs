@@ -383,20 +383,30 @@ fn bad_input_is_rejected_and_the_run_continues() {
     s.close().wait().unwrap();
 }
 
+/// The Python interpreter of the example controller: `IMPS_PYTHON` (set by `tools/test.sh`
+/// to its virtual environment's), else `python3` from `PATH`.
+fn python() -> std::ffi::OsString {
+    std::env::var_os("IMPS_PYTHON").unwrap_or_else(|| "python3".into())
+}
+
 /// The example controller (Python, `eclipse-zenoh` and Foxglove's published schemas)
 /// against the server: the wire format read by code this project did not write.
 #[test]
 fn python_controller_drives_the_server() {
-    let ok = Command::new("python3")
+    let ok = Command::new(python())
         .args(["-c", "import zenoh, foxglove_schemas_protobuf"])
         .status()
         .is_ok_and(|s| s.success());
     if !ok {
         assert!(
             std::env::var_os("CI").is_none(),
-            "CI: python3 lacks eclipse-zenoh / foxglove-schemas-protobuf (.ci/run installs them)"
+            "CI: {:?} lacks eclipse-zenoh / foxglove-schemas-protobuf (tools/test.sh installs them)",
+            python()
         );
-        eprintln!("skipped: python3 lacks eclipse-zenoh / foxglove-schemas-protobuf");
+        eprintln!(
+            "skipped: {:?} lacks eclipse-zenoh / foxglove-schemas-protobuf (run tools/test.sh)",
+            python()
+        );
         return;
     }
     // The piston tank without its schedule: the controller moves the piston (a wall
@@ -413,7 +423,7 @@ fn python_controller_drives_the_server() {
             "schedule=[]",
         ],
     );
-    let o = Command::new("python3")
+    let o = Command::new(python())
         .args([
             "tools/zenoh_controller.py",
             "--connect",
