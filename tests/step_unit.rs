@@ -75,7 +75,11 @@ fn key<const D: usize>(x: &Vector<D>) -> [i64; D] {
 fn interior<const D: usize>(pos: &[Vector<D>], re: f64) -> Vec<bool> {
     let keys: HashSet<[i64; D]> = pos.iter().map(key).collect();
     let mut offsets = Vec::new();
-    for_each_lattice_offset::<D>(L, re, |e| offsets.push(key(&(e.add_scalar(0.5 * L)))));
+    for_each_lattice_offset::<D>(L, re, |e| {
+        offsets.push(std::array::from_fn::<i64, D, _>(|c| {
+            (e[c] / L).round() as i64
+        }))
+    });
     pos.iter()
         .map(|x| {
             let k = key(x);
@@ -392,8 +396,8 @@ fn stays_at_rest<const D: usize>(half: f64) {
     let stats = sim.step().unwrap();
     assert!(stats.ppe_unknowns > 0);
     let p = sim.particles();
-    for i in 0..pos.len() {
-        let (v, dx) = (p.velocity[i].norm(), (p.position[i] - pos[i]).norm());
+    for (i, x0) in pos.iter().enumerate() {
+        let (v, dx) = (p.velocity[i].norm(), (p.position[i] - x0).norm());
         assert!(
             v <= 1e-12 && dx <= 1e-12 * L,
             "{D}D: particle {i} moved: |v| = {v:e}, |dx| = {dx:e}, p = {}",
