@@ -25,6 +25,7 @@ use imps::geometry::Vector;
 use imps::run::RunOptions;
 use imps::scene::Scene;
 use std::path::{Path, PathBuf};
+#[cfg(feature = "cli")]
 use std::process::Command;
 
 fn data_dir() -> PathBuf {
@@ -253,6 +254,7 @@ fn data_files_load_from_the_repository() {
 /// `imps dam-break` writes `front.csv`, `report.json` and `front.png` and prints the
 /// report.
 #[test]
+#[cfg(feature = "cli")]
 fn cli_dam_break_writes_its_files() {
     let out = std::env::temp_dir().join(format!("imps-dam-break-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
@@ -287,6 +289,7 @@ fn cli_dam_break_writes_its_files() {
 
 /// A missing data directory is an error before anything runs (exit status 2).
 #[test]
+#[cfg(feature = "cli")]
 fn cli_dam_break_rejects_a_missing_data_dir() {
     let o = Command::new(env!("CARGO_BIN_EXE_imps"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
