@@ -397,7 +397,7 @@ fn main() -> ExitCode {
                 steps: steps.map(|s| s as usize),
                 interval: interval.map(|s| s as usize),
             };
-            print_json(imps::serve::serve(&scene, &opts, |r| {
+            let served = imps::serve::serve(&scene, &opts, |r| {
                 eprintln!(
                     "imps serve: ready: {} on {} ({} particles, {}, frames every {} steps)",
                     r.prefix,
@@ -414,7 +414,11 @@ fn main() -> ExitCode {
                     },
                     r.interval
                 );
-            }))
+            });
+            match served {
+                Err(imps::serve::ServeError::Run(e)) => failure(&e),
+                other => print_json(other),
+            }
         }
         Command::Check { case, set } => {
             let scene = match load(&case, &set) {

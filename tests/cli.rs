@@ -56,7 +56,10 @@ fn run_writes_final_csv_and_summary() {
     assert!(ids.iter().enumerate().all(|(k, &i)| k as u64 == i));
     for r in &rows {
         let v: Vec<f64> = r.split(',').map(|c| c.parse().unwrap()).collect();
-        assert!((v[0] - v[7]).abs() < 0.01 && (v[1] - v[8]).abs() < 0.01, "{r}");
+        assert!(
+            (v[0] - v[7]).abs() < 0.01 && (v[1] - v[8]).abs() < 0.01,
+            "{r}"
+        );
     }
     for key in [
         "wall_seconds",

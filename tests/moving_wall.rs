@@ -45,9 +45,7 @@ fn a_parameter_change_recomputes_c_only_where_the_wall_moved() {
     let far = |x: f64, _y: f64| x > 0.15;
     let before_far = grid_values(runner.simulation(), far);
     // The change a controller makes, applied at once (at this step boundary).
-    runner
-        .set_params(&[("piston".to_string(), 0.03)])
-        .unwrap();
+    runner.set_params(&[("piston".to_string(), 0.03)]).unwrap();
     let up = runner.apply_pending().unwrap().expect("an update");
     let sim = runner.simulation();
     let total = sim.correction().unwrap().len();

@@ -63,48 +63,80 @@ fn finish_run<const D: usize>(
 ) -> (Vec<(usize, Vec<u64>)>, Vec<u8>) {
     let csv = dir.join("final.csv");
     runner.add_sink(Box::new(Trace::default()));
-    runner.add_sink(Box::new(FinalCsv::<D>::new(csv.clone()).with_average(avg_from)));
+    runner.add_sink(Box::new(
+        FinalCsv::<D>::new(csv.clone()).with_average(avg_from),
+    ));
     runner.run_steps(steps).unwrap();
     let mut done = runner.finish().unwrap();
     let trace = done.take_sink::<Trace>().unwrap().steps;
     (trace, std::fs::read(csv).unwrap())
 }
 
-/// The piston tank while the piston moves (it starts at step 400): the corrected model's
-/// grid is refreshed after the save, in the original run and in the restored one.
-#[test]
-fn a_restored_state_continues_bit_for_bit() {
-    let sc = scene("cases/piston_tank.toml", &[]);
-    let (save_at, more) = (410, 40);
-    let mut a = Runner::<2>::new(&sc).unwrap();
+/// Save after `save_at` steps, continue `more` steps in the original runner, in one restored
+/// from the state in memory, and in one restored from its bytes: the three agree bit for
+/// bit at every step and in `final.csv`.
+fn check_restore(sc: &Scene, save_at: usize, more: usize, tag: &str) {
+    let mut a = Runner::<2>::new(sc).unwrap();
     a.run_steps(save_at).unwrap();
     let saved: SimState<2> = a.state();
     let bytes = saved.to_bytes();
-    let id_before = saved.grid_identity().expect("corrected model has a grid");
-    let (trace_a, csv_a) = finish_run(a, more, save_at + 20, &out_dir("restore_a"));
+    let grid = saved.grid_identity();
+    let avg_from = save_at + more / 2;
+    let (trace_a, csv_a) = finish_run(a, more, avg_from, &out_dir(&format!("{tag}_a")));
 
-    // In memory: the state shares the grid the original run has since refreshed.
-    let b = Runner::<2>::restore(&sc, saved).unwrap();
+    // In memory: the state shares the grid (if any) the original run has since refreshed.
+    let b = Runner::<2>::restore(sc, saved).unwrap();
     assert_eq!(b.simulation().step_count(), save_at);
-    let (trace_b, csv_b) = finish_run(b, more, save_at + 20, &out_dir("restore_b"));
+    let (trace_b, csv_b) = finish_run(b, more, avg_from, &out_dir(&format!("{tag}_b")));
 
     // Through bytes, from a file.
-    let file = out_dir("restore_c").join("state.bin");
+    let file = out_dir(&format!("{tag}_c")).join("state.bin");
     std::fs::write(&file, &bytes).unwrap();
-    let c = Runner::<2>::restore_file(&sc, &file).unwrap();
-    assert_eq!(c.state().grid_identity(), Some(id_before));
-    let (trace_c, csv_c) = finish_run(c, more, save_at + 20, &out_dir("restore_c"));
+    let c = Runner::<2>::restore_file(sc, &file).unwrap();
+    assert_eq!(c.state().grid_identity(), grid);
+    let (trace_c, csv_c) = finish_run(c, more, avg_from, &out_dir(&format!("{tag}_c")));
 
     assert_eq!(trace_a.len(), more);
     assert_eq!(trace_a.first().map(|t| t.0), Some(save_at + 1));
     for (k, ((a, b), c)) in trace_a.iter().zip(&trace_b).zip(&trace_c).enumerate() {
-        assert!(a == b, "in-memory restore differs at step {} ({k})", a.0);
-        assert!(a == c, "restore from bytes differs at step {} ({k})", a.0);
+        assert!(
+            a == b,
+            "{tag}: in-memory restore differs at step {} ({k})",
+            a.0
+        );
+        assert!(
+            a == c,
+            "{tag}: restore from bytes differs at step {} ({k})",
+            a.0
+        );
     }
-    assert_eq!(csv_a, csv_b, "final.csv differs after an in-memory restore");
-    assert_eq!(csv_a, csv_c, "final.csv differs after a restore from bytes");
+    assert_eq!(
+        csv_a, csv_b,
+        "{tag}: final.csv differs after an in-memory restore"
+    );
+    assert_eq!(
+        csv_a, csv_c,
+        "{tag}: final.csv differs after a restore from bytes"
+    );
     let text = String::from_utf8(csv_a).unwrap();
     assert!(text.starts_with("x,y,vx,vy,p,n,p_avg,x_avg,y_avg,id\n"));
+}
+
+/// The piston tank while the piston moves (it starts at step 400): the corrected model's
+/// grid is refreshed after the save, in the original run and in the restored one.
+#[test]
+fn a_restored_state_continues_bit_for_bit_while_the_wall_moves() {
+    let sc = scene("cases/piston_tank.toml", &[]);
+    check_restore(&sc, 410, 40, "piston");
+}
+
+/// The dam break mid-collapse, with viscosity (whose no-slip wall term reads the wall
+/// samples of the last step's predicted positions, part of the saved state), collision
+/// and a CFL-limited time step (the state's `dt` differs from the case's).
+#[test]
+fn a_restored_state_continues_bit_for_bit_in_a_viscous_surge() {
+    let sc = scene("cases/dam_break_2d.toml", &[("numerics.cfl", "0.2")]);
+    check_restore(&sc, 120, 40, "dam");
 }
 
 /// A state of one dimension or case is refused with a message, not a panic.
@@ -126,6 +158,17 @@ fn a_state_of_another_case_is_refused() {
     assert!(e.to_string().contains("C_m grid"), "{e}");
 }
 
+/// Building a case in the other dimension is an error naming both, not a panic.
+#[test]
+fn a_case_built_in_the_wrong_dimension_is_an_error() {
+    let circle = scene("cases/hydrostatic_circle.toml", &[("wall.model", "flat")]);
+    let e = Runner::<3>::new(&circle)
+        .err()
+        .expect("a 2D case is not 3D");
+    let msg = e.to_string();
+    assert!(msg.contains("2D") && msg.contains("3D"), "{msg}");
+}
+
 /// Two runners of different cases (2D and 3D) stepped at once on two threads give the
 /// same bits as each run alone.
 #[test]
@@ -140,8 +183,14 @@ fn two_runners_step_at_once_in_one_process() {
         let h3 = s.spawn(|| run3("both3"));
         (h2.join().unwrap(), h3.join().unwrap())
     });
-    assert!(alone2 == both2, "the 2D run changed when run beside the 3D one");
-    assert!(alone3 == both3, "the 3D run changed when run beside the 2D one");
+    assert!(
+        alone2 == both2,
+        "the 2D run changed when run beside the 3D one"
+    );
+    assert!(
+        alone3 == both3,
+        "the 3D run changed when run beside the 2D one"
+    );
     assert_eq!(alone2.0.len(), 60);
     assert_eq!(alone3.0.len(), 30);
 }

@@ -4,9 +4,9 @@
 
 use super::{draw_wall, pressure_color, register_font, wall_segments, DrawResult};
 use crate::geometry::{Aabb, Wall};
-use crate::mps::Simulation;
 use crate::io::summary::Summary;
 use crate::io::{Frame, Sink, SinkResult, StepView};
+use crate::mps::Simulation;
 use crate::runner::Runner;
 use crate::scene::plan::correction_region;
 use crate::scene::Scene;

@@ -9,9 +9,9 @@
 
 use super::pairs::{split_rows, NearPairs};
 use super::settings::{FreeSurface, Settings, WallGradient, WallLaplacian, WallModelKind};
+use super::state::{SimState, StateError};
 use super::timers::PhaseTimers;
 use super::wall_cache::WallCache;
-use super::state::{SimState, StateError};
 use super::wall_terms::{self, WallSample};
 use crate::boundary::{CorrectionGrid, FlatWallTable};
 use crate::geometry::{ImplicitField, Vector};

@@ -134,7 +134,9 @@ impl<const D: usize> SimState<D> {
         }
         let stride = D + 7;
         if f.wall_samples.len() % stride != 0 {
-            return Err(StateError::Inconsistent("wall samples are not whole".into()));
+            return Err(StateError::Inconsistent(
+                "wall samples are not whole".into(),
+            ));
         }
         let wall_samples = f
             .wall_samples

@@ -2,7 +2,9 @@
 //! precomputation (dummy particles, then the `C_m` grid: Kanetsuki & Nakata, Sec. 3 and
 //! 2.2), and the wall driver with its schedule and recompute plan.
 
-use crate::boundary::{calibration, precompute, FlatCalibration, FlatWallTable, PrecomputeSettings};
+use crate::boundary::{
+    calibration, precompute, FlatCalibration, FlatWallTable, PrecomputeSettings,
+};
 use crate::geometry::{Vector, Wall};
 use crate::io::summary::PrecomputeSummary;
 use crate::mps::wall_terms::wall_distance;

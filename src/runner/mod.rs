@@ -72,8 +72,7 @@ fn sink_of_dimension<const D: usize>(s: Box<dyn AnyDimSink>) -> Box<dyn Sink<D>>
         2 => Box::new(s as Box<dyn Sink<2>>),
         _ => Box::new(s as Box<dyn Sink<3>>),
     };
-    *any
-        .downcast::<Box<dyn Sink<D>>>()
+    *any.downcast::<Box<dyn Sink<D>>>()
         .expect("runners exist for 2D and 3D only")
 }
 
@@ -106,7 +105,13 @@ impl<const D: usize> Runner<D> {
     pub fn new(scene: &Scene) -> Result<Self, RunError> {
         let (setup, sim, pre) = build::build(scene)?;
         let driver = build::driver(&setup, &sim, pre.as_ref());
-        Ok(Self::assemble(scene, setup, sim, driver, pre.map(|p| p.summary)))
+        Ok(Self::assemble(
+            scene,
+            setup,
+            sim,
+            driver,
+            pre.map(|p| p.summary),
+        ))
     }
 
     /// A runner of `scene` continuing from a saved `state` (of a run of the same case):

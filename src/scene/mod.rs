@@ -317,10 +317,7 @@ impl Scene {
         if D != self.case.dimension {
             return Err(self.error_at(
                 "dimension",
-                format!(
-                    "the case is {}D but was built as {D}D",
-                    self.case.dimension
-                ),
+                format!("the case is {}D but was built as {D}D", self.case.dimension),
             ));
         }
         let c = &self.case;
@@ -382,11 +379,12 @@ impl Scene {
         };
         let positions = fill::fill_regions(self, &wall, &settings)?;
         let particles = Particles::at_rest(positions);
-        let precompute = (settings.wall_model == crate::mps::WallModelKind::Corrected)
-            .then(|| plan::PrecomputePlan {
+        let precompute = (settings.wall_model == crate::mps::WallModelKind::Corrected).then(|| {
+            plan::PrecomputePlan {
                 settings: plan::precompute_settings(self, &settings),
                 region: plan::correction_region(self, &wall, &particles, settings.re),
-            });
+            }
+        });
         let schedule = c
             .schedule
             .iter()

@@ -96,8 +96,7 @@ impl ZenohSink {
     }
 
     fn attachment<const D: usize>(&self, frame: &Frame<D>) -> String {
-        json!({ "step": frame.step, "time": frame.time, "params": self.params_value() })
-            .to_string()
+        json!({ "step": frame.step, "time": frame.time, "params": self.params_value() }).to_string()
     }
 
     fn publish<const D: usize>(&mut self, frame: &Frame<D>) -> SinkResult {

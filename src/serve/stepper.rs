@@ -14,11 +14,11 @@
 use super::keys::KeySpace;
 use super::session::{config, SessionOptions};
 use super::sink::{lock, Status, ZenohSink};
-use crate::geometry::{ParamError, Wall};
+use crate::geometry::Wall;
 use crate::io::summary::Summary;
-use crate::mps::{Simulation, StepError};
+use crate::mps::Simulation;
 use crate::runner::{RunError, Runner};
-use crate::scene::{Scene, SceneError};
+use crate::scene::Scene;
 use crate::wall_driver::WallUpdateStats;
 use serde::Serialize;
 use serde_json::{json, Value};
@@ -57,20 +57,13 @@ pub struct ServeOptions {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {
+    /// The case, a step, a wall change or an output failed (the runner's error).
     #[error("{0}")]
-    Scene(#[from] SceneError),
-    #[error("{0}")]
-    Step(#[from] StepError),
+    Run(#[from] RunError),
     #[error("{0}")]
     Name(String),
     #[error("zenoh: {0}")]
     Zenoh(String),
-    #[error("wall: {0}")]
-    Wall(#[from] ParamError),
-    #[error("output: {0}")]
-    Io(#[from] std::io::Error),
-    #[error("{0}")]
-    Run(#[from] RunError),
 }
 
 fn zerr(e: impl std::fmt::Display) -> ServeError {
