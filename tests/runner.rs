@@ -194,3 +194,30 @@ fn two_runners_step_at_once_in_one_process() {
     assert_eq!(alone2.0.len(), 60);
     assert_eq!(alone3.0.len(), 30);
 }
+
+/// `advance_to` takes whole steps of the case's `dt` and ends within half a step of the
+/// target, without drifting over many calls (a communication step of 1.5 `dt` alternates
+/// one and two steps); the result is the same bits as stepping straight through.
+#[test]
+fn advance_to_takes_whole_steps_and_never_drifts() {
+    let sc = scene("cases/hydrostatic_circle.toml", &[("wall.model", "flat")]);
+    let dt = sc.case.numerics.dt;
+    let mut a = Runner::<2>::new(&sc).unwrap();
+    let mut taken = Vec::new();
+    for k in 1..=20 {
+        let t = k as f64 * 1.5 * dt;
+        taken.push(a.advance_to(t).unwrap());
+        let err = a.simulation().time() - t;
+        assert!(err.abs() <= 0.5 * dt + 1e-12, "at t = {t}: time {}", a.simulation().time());
+    }
+    assert_eq!(taken.iter().sum::<usize>(), 30);
+    assert!(taken.contains(&1) && taken.contains(&2), "{taken:?}");
+    let mut b = Runner::<2>::new(&sc).unwrap();
+    b.run_steps(30).unwrap();
+    let bits = |r: &Runner<2>| -> Vec<u64> {
+        let p = r.simulation().particles();
+        p.position.iter().flat_map(|x| x.iter().map(|v| v.to_bits())).collect()
+    };
+    assert!(bits(&a) == bits(&b), "advance_to differs from stepping");
+    assert_eq!(a.simulation().step_count(), 30);
+}
