@@ -1,5 +1,6 @@
 //! The MPS solver: particle state, settings, and the semi-implicit step.
 
+pub mod models;
 pub mod pairs;
 pub mod settings;
 pub mod simulation;

@@ -106,3 +106,38 @@ impl NearPairs {
         (&self.index[s..e], &self.weight[s..e], &self.dist2[s..e])
     }
 }
+
+/// Call `f(j, w(|x_j - x_i|))`, in order, for the candidates `j` of `near` within `re`
+/// (up to a few ulps more; the others have `w = 0`). A block of candidates at a time: a
+/// branch-free compaction of those within reach, then their weights in a loop of their
+/// own, which the compiler vectorizes (square roots and divisions are exact either way).
+#[inline]
+pub(crate) fn for_each_near<const D: usize>(
+    near: &[u32],
+    pos: &[Vector<D>],
+    xi: &Vector<D>,
+    re: f64,
+    mut f: impl FnMut(usize, f64),
+) {
+    const BLOCK: usize = 32;
+    // Beyond this squared distance, `sqrt(r2) >= re` and `w = 0` for certain.
+    let reach2 = re * re * (1.0 + 8.0 * f64::EPSILON);
+    let mut index = [0u32; BLOCK];
+    let mut r2 = [0.0; BLOCK];
+    let mut w = [0.0; BLOCK];
+    for block in near.chunks(BLOCK) {
+        let mut k = 0;
+        for &j in block {
+            let d2 = (pos[j as usize] - xi).norm_squared();
+            index[k] = j;
+            r2[k] = d2;
+            k += usize::from(d2 < reach2);
+        }
+        for (w, &r2) in w[..k].iter_mut().zip(&r2[..k]) {
+            *w = weight(r2.sqrt(), re);
+        }
+        for (&j, &w) in index[..k].iter().zip(&w[..k]) {
+            f(j as usize, w);
+        }
+    }
+}

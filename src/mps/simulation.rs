@@ -7,14 +7,21 @@
 //! 5. pressure gradient with the minimum pressure `phat_i` plus the wall part;
 //! 6. correction `v += dt a`, `x += dt^2 a`.
 
+use super::models::collision::Pairwise;
+use super::models::free_surface::{Distribution, NumberDensity};
+use super::models::viscosity::Laplacian;
+use super::models::wall_weight::{Corrected, Flat};
+use super::models::{CollisionModel, FreeSurfaceModel, ViscosityModel, WallWeightModel};
 use super::pairs::{split_rows, NearPairs};
-use super::settings::{FreeSurface, Settings, WallGradient, WallLaplacian, WallModelKind};
+use super::settings::{
+    DistanceEstimate, FreeSurface, Settings, WallGradient, WallLaplacian, WallModelKind,
+};
 use super::timers::PhaseTimers;
 use super::wall_cache::WallCache;
 use super::wall_terms::{self, WallSample};
 use crate::boundary::{CorrectionGrid, FlatWallTable};
 use crate::geometry::{ImplicitField, Vector};
-use crate::kernel::{lattice_constants, weight, LatticeConstants};
+use crate::kernel::{lattice_constants, LatticeConstants};
 use crate::linsolve::{CsrMatrix, PpeSolver, SolveError};
 use crate::neighbors::NeighborList;
 use rayon::prelude::*;
@@ -259,12 +266,6 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         self.correction.take()
     }
 
-    /// The wall's normal velocity at particle `i` during this step.
-    #[inline]
-    fn wall_speed_of(speed: &[f64], i: usize) -> f64 {
-        speed.get(i).copied().unwrap_or(0.0)
-    }
-
     /// Gravity at the current step: ramped smoothly from zero over the settling steps.
     fn gravity(&self) -> Vector<D> {
         if !self.settings.effects.gravity {
@@ -319,21 +320,17 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         out.resize(pos.len(), WallSample::far());
         let (est, all) = (s.distance, s.correction_terms);
         let cache = &mut self.wall_cache;
-        let reach = table.re();
-        self.timers.time("wall", || {
-            out.par_iter_mut()
-                .zip(pos)
-                .zip(cache.par_entries())
-                .for_each(|((o, x), mut c)| {
-                    // Certainly at least `re` away: `sample` would return `far` too.
-                    if c.certainly_beyond(x, reach) {
-                        *o = WallSample::far();
-                        return;
-                    }
-                    let (sd, normal) = wall_terms::wall_distance(wall, x, est, tol);
-                    c.record(x, sd);
-                    *o = wall_terms::sample_at(x, sd, normal, table, corr, all);
-                })
+        // The wall-weight model (the corrected one falls back to the flat table while it
+        // has no grid).
+        let kind = s.wall_model;
+        self.timers.time("wall", || match (kind, corr) {
+            (WallModelKind::Corrected, Some(grid)) => {
+                let model = Corrected::new(table, grid, all);
+                fill_wall_samples(&model, wall, est, tol, pos, cache, out)
+            }
+            (WallModelKind::Flat | WallModelKind::Corrected, _) => {
+                fill_wall_samples(&Flat::new(table), wall, est, tol, pos, cache, out)
+            }
         });
     }
 
@@ -354,34 +351,16 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         self.timers.time("density", || {
             pairs.update(nl, pos, re);
             let pairs = &*pairs;
-            nd.par_iter_mut()
-                .zip(surf.par_iter_mut())
-                .enumerate()
-                .for_each(|(i, (n, s))| {
-                    let mut sum = ws[i].values.density;
-                    let (js, wj) = pairs.of(i);
-                    // Terms beyond `re` are +0 and the order is the candidates' order, so
-                    // this is the sum over all candidates.
-                    for &w in wj {
-                        sum += w;
-                    }
-                    *n = sum;
-                    *s = match method {
-                        FreeSurface::NumberDensity => sum < beta_n0,
-                        FreeSurface::Distribution { alpha } => {
-                            sum < beta_n0 && {
-                                let xi = pos[i];
-                                // The wall's virtual particles lie along `-n`: their first
-                                // moment is `S(d) n` (`S < 0`).
-                                let mut m = ws[i].normal * ws[i].values.first_moment;
-                                for (&j, &w) in js.iter().zip(wj) {
-                                    m += (pos[j as usize] - xi) * w;
-                                }
-                                m.norm() / n0 > alpha * l
-                            }
-                        }
-                    };
-                });
+            match method {
+                FreeSurface::NumberDensity => {
+                    let model = NumberDensity::new(beta_n0);
+                    fill_number_density(&model, pairs, pos, ws, nd, surf)
+                }
+                FreeSurface::Distribution { alpha } => {
+                    let model = Distribution::new(beta_n0, n0, alpha, l);
+                    fill_number_density(&model, pairs, pos, ws, nd, surf)
+                }
+            }
         });
     }
 
@@ -463,30 +442,13 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let s = &self.settings;
         let dt = s.dt;
         if s.effects.viscosity {
-            let coef = s.viscosity * 2.0 * D as f64 / (self.constants.lambda * self.constants.n0);
-            let re = s.re;
+            let model = Laplacian::new(s, self.constants);
             let (pos, vel) = (&self.particles.position, &self.particles.velocity);
             let (nl, ws) = (&self.neighbors, &self.wall_samples);
             let speed = &self.wall_speed;
-            let no_slip = s.no_slip;
             let acc = &mut self.scratch;
             self.timers.time("viscosity", || {
-                acc.par_iter_mut().enumerate().for_each(|(i, a)| {
-                    let (xi, vi) = (pos[i], vel[i]);
-                    let mut lap = Vector::<D>::zeros();
-                    for_each_near(nl.of(i), pos, &xi, re, |j, w| {
-                        if w > 0.0 {
-                            lap += (vel[j] - vi) * w;
-                        }
-                    });
-                    // Wall part: a no-slip wall, `nu 2D/(lambda n0) (u_w - v_i) n_iw`, with
-                    // the wall's normal velocity `u_w = u_n n`.
-                    if no_slip {
-                        let uw = ws[i].normal * Self::wall_speed_of(speed, i);
-                        lap += (uw - vi) * ws[i].values.density;
-                    }
-                    *a = lap * coef;
-                });
+                fill_viscosity(&model, nl, pos, vel, ws, speed, acc)
             });
             let acc = &self.scratch;
             self.particles
@@ -507,15 +469,16 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         });
     }
 
-    /// Collision model (after Zhang et al. 2017 / MPS-Basic): approaching particle pairs
-    /// closer than `collision_distance l` exchange normal momentum with restitution `e`;
-    /// particles closer than `wall_collision_distance l` to the wall and moving into it
-    /// have their normal velocity reflected with restitution `e`.
+    /// Collision model (after Zhang et al. 2017 / MPS-Basic, see [`Pairwise`]):
+    /// approaching particle pairs closer than `collision_distance l` exchange normal
+    /// momentum with restitution `e`; particles closer than `wall_collision_distance l` to
+    /// the wall and moving into it have their normal velocity reflected with restitution
+    /// `e`.
     fn collide(&mut self) {
         let s = &self.settings;
-        let (dt, l, e) = (s.dt, s.spacing, s.restitution);
-        let cd = s.collision_distance * l;
-        let wcd = s.wall_collision_distance * l;
+        let (dt, l) = (s.dt, s.spacing);
+        let model = Pairwise::new(s);
+        let wcd = CollisionModel::<D>::wall_reach(&model);
         let (wall, est) = (&self.wall, s.distance);
         let tol = 1e-6 * l;
         let (pos, vel) = (&self.particles.position, &self.particles.velocity);
@@ -529,39 +492,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         }
         let cache = &mut self.wall_cache;
         self.timers.time("collision", || {
-            dv.par_iter_mut()
-                .zip(cache.par_entries())
-                .enumerate()
-                .for_each(|(i, (out, mut c))| {
-                    let (xi, vi) = (pos[i], vel[i]);
-                    let mut d = Vector::<D>::zeros();
-                    for &j in nl.of(i) {
-                        let j = j as usize;
-                        let r = pos[j] - xi;
-                        let dist2 = r.norm_squared();
-                        if dist2 < cd * cd && dist2 > 0.0 {
-                            let dist = dist2.sqrt();
-                            let approach = (vi - vel[j]).dot(&r) / dist;
-                            if approach > 0.0 {
-                                d -= r * (0.5 * (1.0 + e) * approach / dist);
-                            }
-                        }
-                    }
-                    let vn = vi + d;
-                    // Certainly at least `wcd` away: no wall collision.
-                    if !c.certainly_beyond(&xi, wcd) {
-                        let (sd, n) = wall_terms::wall_distance(wall, &xi, est, tol);
-                        c.record(&xi, sd);
-                        if sd < wcd {
-                            // Normal velocity relative to the (possibly moving) wall.
-                            let into = vn.dot(&n) - Self::wall_speed_of(speed, i);
-                            if into < 0.0 {
-                                d -= n * ((1.0 + e) * into);
-                            }
-                        }
-                    }
-                    *out = d;
-                });
+            fill_collision(&model, wall, est, tol, nl, pos, vel, speed, cache, dv)
         });
         let dv = &self.scratch;
         let p = &mut self.particles;
@@ -785,6 +716,112 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     }
 }
 
+/// The wall's normal velocity at particle `i` during this step.
+#[inline]
+fn wall_speed_of(speed: &[f64], i: usize) -> f64 {
+    speed.get(i).copied().unwrap_or(0.0)
+}
+
+/// The wall samples of all particles with the wall-weight model `model`.
+fn fill_wall_samples<const D: usize, F: ImplicitField<D>, M: WallWeightModel<D>>(
+    model: &M,
+    wall: &F,
+    est: DistanceEstimate,
+    tol: f64,
+    pos: &[Vector<D>],
+    cache: &mut WallCache<D>,
+    out: &mut [WallSample<D>],
+) {
+    let reach = model.reach();
+    out.par_iter_mut()
+        .zip(pos)
+        .zip(cache.par_entries())
+        .for_each(|((o, x), mut c)| {
+            // Certainly at least `re` away: `sample` would return `far` too.
+            if c.certainly_beyond(x, reach) {
+                *o = WallSample::far();
+                return;
+            }
+            let (sd, normal) = wall_terms::wall_distance(wall, x, est, tol);
+            c.record(x, sd);
+            *o = model.sample(x, sd, normal);
+        })
+}
+
+/// Number densities `n*_i` (the pair weights plus the wall part) and the free-surface
+/// flags of the detection `model`.
+fn fill_number_density<const D: usize, S: FreeSurfaceModel<D>>(
+    model: &S,
+    pairs: &NearPairs,
+    pos: &[Vector<D>],
+    ws: &[WallSample<D>],
+    nd: &mut [f64],
+    surf: &mut [bool],
+) {
+    nd.par_iter_mut()
+        .zip(surf.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, (n, s))| {
+            let mut sum = ws[i].values.density;
+            let (js, wj) = pairs.of(i);
+            // Terms beyond `re` are +0 and the order is the candidates' order, so
+            // this is the sum over all candidates.
+            for &w in wj {
+                sum += w;
+            }
+            *n = sum;
+            *s = model.is_surface(i, sum, pos, js, wj, &ws[i]);
+        });
+}
+
+/// The viscous accelerations of the viscosity `model` into `acc`.
+fn fill_viscosity<const D: usize, V: ViscosityModel<D>>(
+    model: &V,
+    nl: &NeighborList,
+    pos: &[Vector<D>],
+    vel: &[Vector<D>],
+    ws: &[WallSample<D>],
+    speed: &[f64],
+    acc: &mut [Vector<D>],
+) {
+    acc.par_iter_mut().enumerate().for_each(|(i, a)| {
+        *a = model.acceleration(i, pos, vel, nl.of(i), &ws[i], wall_speed_of(speed, i));
+    });
+}
+
+/// The velocity changes of the collision `model` into `dv`; the wall distance is
+/// evaluated (and recorded in `cache`) only for particles that may be within its reach.
+#[allow(clippy::too_many_arguments)]
+fn fill_collision<const D: usize, F: ImplicitField<D>, C: CollisionModel<D>>(
+    model: &C,
+    wall: &F,
+    est: DistanceEstimate,
+    tol: f64,
+    nl: &NeighborList,
+    pos: &[Vector<D>],
+    vel: &[Vector<D>],
+    speed: &[f64],
+    cache: &mut WallCache<D>,
+    dv: &mut [Vector<D>],
+) {
+    let wcd = model.wall_reach();
+    dv.par_iter_mut()
+        .zip(cache.par_entries())
+        .enumerate()
+        .for_each(|(i, (out, mut c))| {
+            let (xi, vi) = (pos[i], vel[i]);
+            let mut d = model.particle_part(i, pos, vel, nl.of(i));
+            let vn = vi + d;
+            // Certainly at least `wcd` away: no wall collision.
+            if !c.certainly_beyond(&xi, wcd) {
+                let (sd, n) = wall_terms::wall_distance(wall, &xi, est, tol);
+                c.record(&xi, sd);
+                d = model.wall_part(d, vn, sd, n, wall_speed_of(speed, i));
+            }
+            *out = d;
+        });
+}
+
 /// `min(p0, p_j)` over the neighbours `j` with `r2_j < re2`, for pressures `p` without
 /// NaN and `-0`: then any two values are ordered or equal bit for bit, so the minimum
 /// does not depend on the order of the comparisons, and four independent running minima
@@ -819,41 +856,6 @@ fn min_within(p0: f64, near: &[u32], dist2: &[f64], re2: f64, p: &[f64]) -> f64 
         m[0] = lower(m[0], value(j, r2));
     }
     lower(lower(m[0], m[1]), lower(m[2], m[3]))
-}
-
-/// Call `f(j, w(|x_j - x_i|))`, in order, for the candidates `j` of `near` within `re`
-/// (up to a few ulps more; the others have `w = 0`). A block of candidates at a time: a
-/// branch-free compaction of those within reach, then their weights in a loop of their
-/// own, which the compiler vectorizes (square roots and divisions are exact either way).
-#[inline]
-fn for_each_near<const D: usize>(
-    near: &[u32],
-    pos: &[Vector<D>],
-    xi: &Vector<D>,
-    re: f64,
-    mut f: impl FnMut(usize, f64),
-) {
-    const BLOCK: usize = 32;
-    // Beyond this squared distance, `sqrt(r2) >= re` and `w = 0` for certain.
-    let reach2 = re * re * (1.0 + 8.0 * f64::EPSILON);
-    let mut index = [0u32; BLOCK];
-    let mut r2 = [0.0; BLOCK];
-    let mut w = [0.0; BLOCK];
-    for block in near.chunks(BLOCK) {
-        let mut k = 0;
-        for &j in block {
-            let d2 = (pos[j as usize] - xi).norm_squared();
-            index[k] = j;
-            r2[k] = d2;
-            k += usize::from(d2 < reach2);
-        }
-        for (w, &r2) in w[..k].iter_mut().zip(&r2[..k]) {
-            *w = weight(r2.sqrt(), re);
-        }
-        for (&j, &w) in index[..k].iter().zip(&w[..k]) {
-            f(j as usize, w);
-        }
-    }
 }
 
 /// The PPE matrix rows in parallel: row `r` (particle `i`) holds `-a w_ij` for the

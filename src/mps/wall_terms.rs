@@ -2,6 +2,8 @@
 //! distance), and the wall sums of the chosen weight model (flat table, optionally times
 //! the curved-wall correction `C_i`).
 
+use super::models::wall_weight::{Corrected, Flat};
+use super::models::WallWeightModel;
 use super::settings::{CorrectionTerms, DistanceEstimate};
 use crate::boundary::{CorrectionGrid, FlatWallTable, FlatWallValues};
 use crate::geometry::{ImplicitField, Vector};
@@ -99,7 +101,8 @@ pub fn sample<const D: usize, F: ImplicitField<D>>(
 }
 
 /// The full wall sample of a particle at `x` whose signed distance and normal are
-/// `(s, normal)` (from [`wall_distance`]).
+/// `(s, normal)` (from [`wall_distance`]): the [`Corrected`] model with a grid, the
+/// [`Flat`] one without.
 #[inline]
 pub fn sample_at<const D: usize>(
     x: &Vector<D>,
@@ -109,14 +112,8 @@ pub fn sample_at<const D: usize>(
     correction: Option<&CorrectionGrid<D>>,
     terms: CorrectionTerms,
 ) -> WallSample<D> {
-    if s >= table.re() {
-        return WallSample::far();
-    }
-    let ratios = correction.map_or(FlatWallValues::ones(), |g| g.eval_all(x));
-    WallSample {
-        distance: s,
-        normal,
-        correction: ratios.density,
-        values: wall_values(table, s, &ratios, terms),
+    match correction {
+        Some(grid) => Corrected::new(table, grid, terms).sample(x, s, normal),
+        None => Flat::new(table).sample(x, s, normal),
     }
 }
