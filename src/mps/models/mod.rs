@@ -17,12 +17,18 @@
 //!    `src/mps/models/wall_weight/my_model.rs`, with a struct implementing the seam's trait
 //!    (cite the paper and equation in its doc comments), and declare it in the seam's
 //!    module below (`pub mod my_model; pub use my_model::MyModel;`).
-//! 2. Register it: add a variant to the settings enum ([`super::WallModelKind`],
-//!    [`super::FreeSurface`]) with its case-file name (`serde` and `name()`; the scene
-//!    loader maps the case file onto the enum), and an arm in the `match` that selects the
-//!    model in [`super::Simulation`] (`update_wall_samples`, `update_number_density`;
-//!    `predict` and `collide` for the viscosity and collision models, which have one
-//!    method each today and no settings enum yet).
+//! 2. Register it where the settings choose the model; the `match`es are exhaustive, so
+//!    the compiler lists every place a new variant must be handled:
+//!    - wall weight: a variant of [`super::WallModelKind`] (its `serde` name is the case
+//!      file's `wall.model`; add it to `name()` too) and an arm constructing the model in
+//!      the `match` of `Simulation::update_wall_samples` (and in `Simulation::new`, which
+//!      keeps the `C_m` grid only for the models that use it);
+//!    - free surface: a variant of [`super::FreeSurface`] (with `name()`) and an arm in
+//!      `Simulation::update_number_density`; the case file's `free_surface.method` names
+//!      are the scene loader's (`SurfaceMethodName` in `crate::scene`);
+//!    - viscosity and collision have one method each and no settings enum yet: the model
+//!      is constructed in `Simulation::predict` / `Simulation::collide`; a second method
+//!      adds the enum to [`super::Settings`] and a `match` there.
 
 use super::wall_terms::WallSample;
 use crate::geometry::Vector;
@@ -35,7 +41,9 @@ use crate::geometry::Vector;
 /// pressure gradient (see [`super::wall_terms`]).
 pub trait WallWeightModel<const D: usize>: Sync {
     /// The wall's reach: a particle at a signed distance `>= reach()` has no wall terms,
-    /// and its sample is [`WallSample::far`] (the step skips evaluating the wall there).
+    /// and its sample is [`WallSample::far`] (the step skips evaluating the wall there; the
+    /// skip is sized for a reach up to the flat table's `re`, a larger one is still correct
+    /// but evaluates the wall more often).
     fn reach(&self) -> f64;
 
     /// The wall sample of a particle at `x` at signed distance `distance` (positive in the
