@@ -208,7 +208,11 @@ fn advance_to_takes_whole_steps_and_never_drifts() {
         let t = k as f64 * 1.5 * dt;
         taken.push(a.advance_to(t).unwrap());
         let err = a.simulation().time() - t;
-        assert!(err.abs() <= 0.5 * dt + 1e-12, "at t = {t}: time {}", a.simulation().time());
+        assert!(
+            err.abs() <= 0.5 * dt + 1e-12,
+            "at t = {t}: time {}",
+            a.simulation().time()
+        );
     }
     assert_eq!(taken.iter().sum::<usize>(), 30);
     assert!(taken.contains(&1) && taken.contains(&2), "{taken:?}");
@@ -216,8 +220,46 @@ fn advance_to_takes_whole_steps_and_never_drifts() {
     b.run_steps(30).unwrap();
     let bits = |r: &Runner<2>| -> Vec<u64> {
         let p = r.simulation().particles();
-        p.position.iter().flat_map(|x| x.iter().map(|v| v.to_bits())).collect()
+        p.position
+            .iter()
+            .flat_map(|x| x.iter().map(|v| v.to_bits()))
+            .collect()
     };
     assert!(bits(&a) == bits(&b), "advance_to differs from stepping");
     assert_eq!(a.simulation().step_count(), 30);
+}
+
+/// Records what `finish` received.
+#[derive(Default)]
+struct Ending {
+    finished: Option<(usize, Option<String>)>,
+}
+
+impl<const D: usize> Sink<D> for Ending {
+    fn name(&self) -> String {
+        "ending".into()
+    }
+    fn finish(&mut self, f: &Frame<D>, s: &Summary) -> SinkResult {
+        self.finished = Some((f.step, s.error.clone()));
+        Ok(())
+    }
+}
+
+/// A failing step finishes every sink at once, with the error in the summary and the last
+/// state in the frame; the runner then refuses more steps and `finish` hands the sinks back.
+#[test]
+fn a_failing_step_finishes_every_sink() {
+    let sc = scene("cases/hydrostatic_circle.toml", &[("wall.model", "flat")]);
+    let mut r = Runner::<2>::new(&sc).unwrap();
+    r.add_sink(Box::new(Ending::default()));
+    r.run_steps(3).unwrap();
+    // A particle faster than re/dt: the next step diverges.
+    r.simulation_mut().particles_mut().velocity[0][0] = 1e3;
+    let e = r.step().unwrap_err();
+    assert!(e.to_string().contains("diverged"), "{e}");
+    assert!(r.step().unwrap_err().to_string().contains("ended"));
+    let mut done = r.finish().unwrap();
+    assert!(done.summary.error.as_deref().unwrap().contains("diverged"));
+    let (step, error) = done.take_sink::<Ending>().unwrap().finished.unwrap();
+    assert!(step >= 3 && error.unwrap().contains("diverged"));
 }
