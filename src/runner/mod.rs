@@ -45,6 +45,8 @@ pub enum RunError {
     State(#[from] StateError),
     #[error("the run has ended ({0}); no more steps")]
     Ended(String),
+    #[error("cannot advance to t = {0} s: not a finite time")]
+    Time(f64),
 }
 
 /// What a finished run hands back: its summary and its sinks, whose results a front end
@@ -390,6 +392,9 @@ impl<const D: usize> Runner<D> {
     /// absolute time `t`, so the difference never grows beyond half a step over many calls.
     /// Returns the steps taken. (An FMU's `doStep` is this call.)
     pub fn advance_to(&mut self, t: f64) -> Result<usize, RunError> {
+        if !t.is_finite() {
+            return Err(RunError::Time(t));
+        }
         let mut steps = 0;
         while t - self.sim.time() > 0.5 * self.sim.settings().dt {
             self.step()?;
