@@ -30,7 +30,7 @@ impl Progress {
     /// A bar for a run of `scene` with `steps` (default: the case's).
     fn of(scene: &Scene, steps: Option<usize>) -> Vec<Box<dyn AnyDimSink>> {
         vec![Box::new(Self::new(
-            steps.unwrap_or(scene.case.numerics.steps),
+            steps.unwrap_or(imps::scene::plan::OutputPlan::of(scene).steps),
         ))]
     }
 }

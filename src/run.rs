@@ -7,7 +7,7 @@ pub use crate::runner::{build_simulation, Finished, Precomputation, RunError, Ru
 
 use crate::analysis::Averages;
 use crate::geometry::Wall;
-use crate::io::average::{Averaged, TimeAverage};
+use crate::io::average::TimeAverage;
 use crate::io::csv::FinalCsv;
 use crate::io::summary::{Summary, SummaryJson};
 use crate::io::{AnyDimSink, Sink};
@@ -31,23 +31,10 @@ pub struct RunOptions {
     pub sinks: Vec<Box<dyn AnyDimSink>>,
 }
 
-impl RunOptions {
-    /// The same options without the extra sinks (a second run of the same settings).
-    pub fn without_sinks(&self) -> Self {
-        Self {
-            steps: self.steps,
-            average_last: self.average_last,
-            out: self.out.clone(),
-            sinks: Vec::new(),
-        }
-    }
-}
-
 /// The result of a run: its summary, the final state, and the time averages when asked.
 pub struct RunResult<const D: usize> {
     pub summary: Summary,
     pub simulation: Simulation<D, Wall<D>>,
-    pub average: Option<Averaged<D>>,
     /// Each particle's averaged pressure, and its averaged height (the last coordinate):
     /// the analytic hydrostatic pressure `rho g (y_s - y)` is linear in `y`, so its time
     /// average along a particle's path is taken at this height.
@@ -144,15 +131,16 @@ pub fn run_runner<const D: usize>(
     let finished = runner.finish();
     stepped?;
     let mut finished = finished?;
-    let average = finished
+    let (height_average, pressure_average) = finished
         .take_sink::<TimeAverage<D>>()
-        .and_then(TimeAverage::into_result);
+        .and_then(TimeAverage::into_result)
+        .map(|a| (a.height(), a.pressure))
+        .unzip();
     Ok(RunResult {
         summary: finished.summary.clone(),
         outputs: finished,
-        pressure_average: average.as_ref().map(|a| a.pressure.clone()),
-        height_average: average.as_ref().map(|a| a.height()),
-        average,
+        pressure_average,
+        height_average,
         simulation: runner.into_simulation(),
     })
 }

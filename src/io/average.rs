@@ -68,13 +68,13 @@ impl<const D: usize> Sink<D> for TimeAverage<D> {
             return Ok(());
         }
         let p = view.particles;
-        let ids = p.id.iter().map(|&i| i as usize);
-        let n = ids.clone().max().map_or(0, |m| m + 1);
-        if self.pressure_sum.len() < n {
-            self.pressure_sum.resize(n, 0.0);
-            self.position_sum.resize(n, Vector::<D>::zeros());
+        if self.steps == 0 {
+            // Ids are stable for the run: the sums are sized once, by the largest.
+            let n = p.id.iter().max().map_or(0, |&m| m as usize + 1);
+            self.pressure_sum = vec![0.0; n];
+            self.position_sum = vec![Vector::<D>::zeros(); n];
         }
-        for (i, id) in ids.enumerate() {
+        for (i, id) in p.id.iter().map(|&i| i as usize).enumerate() {
             self.pressure_sum[id] += p.pressure[i];
             self.position_sum[id] += p.position[i];
         }

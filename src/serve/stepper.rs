@@ -139,7 +139,6 @@ fn text(payload: &[u8]) -> String {
 /// The loop's state besides the runner.
 struct Server<'s> {
     keys: KeySpace,
-    scheduled: Vec<String>,
     lockstep: bool,
     limit: Option<usize>,
     errors: Publisher<'s>,
@@ -192,7 +191,7 @@ impl Server<'_> {
                 }
             }
             Command::Params(q) => {
-                let body = params_json(runner.simulation(), &self.scheduled).to_string();
+                let body = params_json(runner.simulation(), &runner.info().scheduled).to_string();
                 let _ = q
                     .reply(self.keys.params(), body)
                     .encoding(Encoding::APPLICATION_JSON)
@@ -441,7 +440,6 @@ fn serve_dim<const D: usize>(
     drop(tx);
     let mut srv = Server {
         keys: keys.clone(),
-        scheduled: runner.info().scheduled.clone(),
         lockstep: opts.lockstep,
         limit: opts.steps,
         errors,
