@@ -94,6 +94,18 @@ fn parse_set(s: &str) -> Result<(String, String), String> {
     Ok((k.trim().to_string(), v.trim().to_string()))
 }
 
+/// The log files of `imps run` and `imps serve` (each written on a writer thread of its
+/// own: `imps::io::background`).
+#[derive(clap::Args, Debug, Default)]
+struct LogArgs {}
+
+impl LogArgs {
+    /// The sinks of the logs asked for.
+    fn sinks(&self, _scene: &Scene) -> Vec<Box<dyn AnyDimSink>> {
+        Vec::new()
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a case file.
@@ -115,6 +127,8 @@ enum Command {
         /// No progress bar and no start banner.
         #[arg(long, short)]
         quiet: bool,
+        #[command(flatten)]
+        logs: LogArgs,
     },
     /// Draw a 2D case's figures: for a hydrostatic case the paper's Figures 1-3 with both
     /// wall models; for a case with a `[[schedule]]` the moving wall's snapshots (pressure
@@ -188,6 +202,8 @@ enum Command {
         interval: Option<u64>,
         #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
         set: Vec<(String, String)>,
+        #[command(flatten)]
+        logs: LogArgs,
     },
     /// Validate a case file without running it.
     Check {
@@ -229,6 +245,7 @@ fn main() -> ExitCode {
             out,
             average_last,
             quiet,
+            logs,
         } => {
             let scene = match load(&case, &set) {
                 Ok(s) => s,
@@ -264,15 +281,15 @@ fn main() -> ExitCode {
                 );
             }
             let steps = steps.map(|s| s as usize);
+            let mut sinks = logs.sinks(&scene);
+            if !quiet {
+                sinks.extend(Progress::of(&scene, steps));
+            }
             let opts = RunOptions {
                 steps,
                 average_last,
                 out,
-                sinks: if quiet {
-                    Vec::new()
-                } else {
-                    Progress::of(&scene, steps)
-                },
+                sinks,
             };
             match run_case(&scene, opts) {
                 Ok(summary) => {
@@ -385,6 +402,7 @@ fn main() -> ExitCode {
             steps,
             interval,
             set,
+            logs,
         } => {
             let scene = match load(&case, &set) {
                 Ok(s) => s,
@@ -397,7 +415,7 @@ fn main() -> ExitCode {
                 steps: steps.map(|s| s as usize),
                 interval: interval.map(|s| s as usize),
             };
-            let served = imps::serve::serve(&scene, &opts, |r| {
+            let served = imps::serve::serve(&scene, &opts, logs.sinks(&scene), |r| {
                 eprintln!(
                     "imps serve: ready: {} on {} ({} particles, {}, frames every {} steps)",
                     r.prefix,

@@ -2,7 +2,7 @@
 //! wall (Kanetsuki & Nakata, Sec. 3), then the `C_m` grid (Sec. 2.2).
 
 use super::corrected::{CorrectionBand, CorrectionGrid, FlatCalibration};
-use super::dummy::{place_dummies, Arrangement, DummySettings};
+use super::dummy::{place_dummies, place_dummies_staged, Arrangement, DummySettings};
 use super::flat_wall::FlatWallTable;
 use crate::geometry::{Aabb, ImplicitField, Vector};
 use std::time::Instant;
@@ -30,6 +30,10 @@ pub struct Precomputed<const D: usize> {
     pub dummy_seconds: f64,
     pub grid_seconds: f64,
     pub calibration: FlatCalibration,
+    /// The dummies before relaxation (empty for arrangements without one) and as used
+    /// (surface first), kept for logs that show them.
+    pub dummies_raw: Vec<Vector<D>>,
+    pub dummies: Vec<Vector<D>>,
 }
 
 /// Place dummies within `region` (the fluid domain's box) and compute `C_m` there.
@@ -46,13 +50,19 @@ where
 {
     let t0 = Instant::now();
     let reach = settings.dummy.thickness + table.re();
-    let dummies = place_dummies(
-        wall,
-        &region.inflated(reach),
-        &settings.dummy,
-        settings.arrangement,
-    );
-    let all: Vec<Vector<D>> = dummies.all().copied().collect();
+    let reach_region = region.inflated(reach);
+    let (dummies_raw, all): (Vec<Vector<D>>, Vec<Vector<D>>) = match settings.arrangement {
+        Arrangement::PoissonRelaxed => {
+            let st = place_dummies_staged(wall, &reach_region, &settings.dummy);
+            let raw = st.surface_raw.iter().chain(&st.volume_raw).copied();
+            let relaxed = st.surface_relaxed.iter().chain(&st.volume_relaxed).copied();
+            (raw.collect(), relaxed.collect())
+        }
+        a => {
+            let d = place_dummies(wall, &reach_region, &settings.dummy, a);
+            (Vec::new(), d.all().copied().collect())
+        }
+    };
     let l = settings.dummy.spacing;
     let calibration = calibration::<D>(table, settings);
     let t1 = Instant::now();
@@ -74,6 +84,8 @@ where
         dummy_seconds: (t1 - t0).as_secs_f64(),
         grid_seconds: t1.elapsed().as_secs_f64(),
         calibration,
+        dummies_raw,
+        dummies: all,
     }
 }
 

@@ -7,12 +7,14 @@
 //! output work. See `docs/architecture.md`.
 
 pub mod average;
+pub mod background;
 pub mod csv;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
 pub mod summary;
 
-use crate::geometry::Params;
+use crate::boundary::CorrectionGrid;
+use crate::geometry::{Aabb, Params, Vector, Wall};
 use crate::mps::{Particles, StepStats};
 use crate::wall_driver::WallUpdate;
 use serde::Serialize;
@@ -59,10 +61,31 @@ pub fn field_names(dimension: usize) -> Vec<String> {
     cols
 }
 
+/// The geometry of a run, given to every sink once, right after [`Sink::begin`]: what a
+/// log draws the wall from and shows of the corrected model's precomputation.
+pub struct SceneView<'a, const D: usize> {
+    /// The wall at the start (a sink that draws it keeps a clone and applies each
+    /// [`WallUpdate`]'s parameters to it).
+    pub wall: &'a Wall<D>,
+    /// A box holding the fluid and the wall near it (the region to draw the wall in).
+    pub bounds: Aabb<D>,
+    /// The corrected model's dummy particles before relaxation (Kanetsuki & Nakata, Sec. 3;
+    /// empty for the flat model, for arrangements without relaxation and for a restored
+    /// run) and as used for `C_m` (surface first).
+    pub dummies_raw: &'a [Vector<D>],
+    pub dummies: &'a [Vector<D>],
+    /// The `C_m` grid (corrected model).
+    pub correction: Option<&'a CorrectionGrid<D>>,
+}
+
 /// What a sink sees after every step.
 pub struct StepView<'a, const D: usize> {
     pub stats: &'a StepStats,
+    /// The particles after the step (empty for a sink behind a
+    /// [`background::Background`] writer: it gets the particles in frames only).
     pub particles: &'a Particles<D>,
+    /// The number of fluid particles.
+    pub particle_count: usize,
     /// The wall parameters the step was computed with.
     pub params: &'a Params,
     /// Seconds the step took (wall driver and solver, without the sinks).
@@ -100,6 +123,10 @@ pub trait Sink<const D: usize>: Send + std::any::Any {
     fn name(&self) -> String;
     /// Once, before the first step.
     fn begin(&mut self, _info: &RunInfo) -> SinkResult {
+        Ok(())
+    }
+    /// Once, right after [`Sink::begin`]: the run's geometry.
+    fn scene(&mut self, _scene: &SceneView<D>) -> SinkResult {
         Ok(())
     }
     /// After every step.

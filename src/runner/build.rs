@@ -20,13 +20,27 @@ pub struct Precomputation {
     pub calibration: FlatCalibration,
 }
 
-/// The scene's setup, its simulation, and the precomputation (corrected model).
+/// The dummies before relaxation and as used (empty for the flat model).
+pub(super) type Dummies<const D: usize> = (Vec<Vector<D>>, Vec<Vector<D>>);
+
+/// The scene's setup, its simulation, the precomputation and its dummies (corrected
+/// model).
+#[allow(clippy::type_complexity)]
 pub(super) fn build<const D: usize>(
     scene: &Scene,
-) -> Result<(Setup<D>, Simulation<D, Wall<D>>, Option<Precomputation>), SceneError> {
+) -> Result<
+    (
+        Setup<D>,
+        Simulation<D, Wall<D>>,
+        Option<Precomputation>,
+        Dummies<D>,
+    ),
+    SceneError,
+> {
     let mut setup = scene.build::<D>()?;
     let s = &setup.settings;
     let mut pre_summary = None;
+    let mut dummies = (Vec::new(), Vec::new());
     let correction = match &setup.precompute {
         Some(plan) => {
             let table = FlatWallTable::new::<D>(s.spacing, s.re, s.table_min_distance * s.spacing);
@@ -46,6 +60,7 @@ pub(super) fn build<const D: usize>(
                 settings: plan.settings.clone(),
                 calibration: out.calibration,
             });
+            dummies = (out.dummies_raw, out.dummies);
             Some(out.grid)
         }
         None => None,
@@ -57,7 +72,7 @@ pub(super) fn build<const D: usize>(
         correction,
         particles,
     );
-    Ok((setup, sim, pre_summary))
+    Ok((setup, sim, pre_summary, dummies))
 }
 
 /// Build the simulation of a scene, running the precomputation for the corrected model
@@ -66,7 +81,7 @@ pub(super) fn build<const D: usize>(
 pub fn build_simulation<const D: usize>(
     scene: &Scene,
 ) -> Result<(Simulation<D, Wall<D>>, Option<Precomputation>), SceneError> {
-    build(scene).map(|(_, sim, pre)| (sim, pre))
+    build(scene).map(|(_, sim, pre, _)| (sim, pre))
 }
 
 /// The recompute plan of a restored run (its grid comes with the state): the settings and

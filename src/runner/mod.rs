@@ -15,9 +15,9 @@ mod build;
 
 pub use build::{build_simulation, Precomputation};
 
-use crate::geometry::{ParamError, Wall};
+use crate::geometry::{Aabb, ParamError, Vector, Wall};
 use crate::io::summary::{PrecomputeSummary, RunFacts, StepTally, Summary};
-use crate::io::{field_names, AnyDimSink, Frame, RunInfo, Sink, StepView};
+use crate::io::{field_names, AnyDimSink, Frame, RunInfo, SceneView, Sink, StepView};
 use crate::mps::{SimState, Simulation, StateError, StepError, StepStats};
 use crate::scene::{Scene, SceneError};
 use crate::wall_driver::{WallDriver, WallUpdate, WallUpdateStats};
@@ -99,21 +99,26 @@ pub struct Runner<const D: usize> {
     failure: Option<String>,
     step_seconds: f64,
     started: Option<Instant>,
+    /// What [`Sink::scene`] shows besides the simulation's wall and grid.
+    geometry: Geometry<D>,
+}
+
+/// The region to draw the wall in and the corrected model's dummies.
+struct Geometry<const D: usize> {
+    bounds: Aabb<D>,
+    dummies_raw: Vec<Vector<D>>,
+    dummies: Vec<Vector<D>>,
 }
 
 impl<const D: usize> Runner<D> {
     /// A runner of `scene` from its initial state (with the corrected model's
     /// precomputation).
     pub fn new(scene: &Scene) -> Result<Self, RunError> {
-        let (setup, sim, pre) = build::build(scene)?;
+        let (setup, sim, pre, dummies) = build::build(scene)?;
         let driver = build::driver(&setup, &sim, pre.as_ref());
-        Ok(Self::assemble(
-            scene,
-            setup,
-            sim,
-            driver,
-            pre.map(|p| p.summary),
-        ))
+        let mut runner = Self::assemble(scene, setup, sim, driver, pre.map(|p| p.summary));
+        (runner.geometry.dummies_raw, runner.geometry.dummies) = dummies;
+        Ok(runner)
     }
 
     /// A runner of `scene` continuing from a saved `state` (of a run of the same case):
@@ -159,7 +164,14 @@ impl<const D: usize> Runner<D> {
             start_time: sim.time(),
             particles: sim.particles().len(),
         };
+        let bounds =
+            crate::scene::plan::correction_region(scene, &setup.wall, sim.particles(), s.re);
         Self {
+            geometry: Geometry {
+                bounds,
+                dummies_raw: Vec::new(),
+                dummies: Vec::new(),
+            },
             sim,
             driver,
             sinks: Vec::new(),
@@ -283,8 +295,17 @@ impl<const D: usize> Runner<D> {
         self.begun = true;
         self.started = Some(Instant::now());
         let info = &self.info;
+        let g = &self.geometry;
+        let scene = SceneView {
+            wall: self.sim.wall(),
+            bounds: g.bounds,
+            dummies_raw: &g.dummies_raw,
+            dummies: &g.dummies,
+            correction: self.sim.correction(),
+        };
         for s in &mut self.sinks {
-            s.begin(info).map_err(|e| RunError::Sink {
+            let begun = s.begin(info).and_then(|()| s.scene(&scene));
+            begun.map_err(|e| RunError::Sink {
                 sink: s.name(),
                 source: e,
             })?;
@@ -361,6 +382,7 @@ impl<const D: usize> Runner<D> {
         let view = StepView {
             stats: &st,
             particles: self.sim.particles(),
+            particle_count: self.sim.particles().len(),
             params: self.sim.wall().params(),
             step_seconds: secs,
             wall_updates: &self.driver.stats,

@@ -16,6 +16,7 @@ use super::session::{config, SessionOptions};
 use super::sink::{lock, Status, ZenohSink};
 use crate::geometry::Wall;
 use crate::io::summary::Summary;
+use crate::io::AnyDimSink;
 use crate::mps::Simulation;
 use crate::runner::{RunError, Runner};
 use crate::scene::Scene;
@@ -122,14 +123,16 @@ struct StepRequest {
     query: Option<Query>,
 }
 
-/// Serve a scene until its step limit (or forever); `on_ready` is called once the
-/// session is open and every key is declared, before the first step.
+/// Serve a scene until its step limit (or forever), with further `sinks` (logs) fed by the
+/// same runner; `on_ready` is called once the session is open and every key is declared,
+/// before the first step.
 pub fn serve(
     scene: &Scene,
     opts: &ServeOptions,
+    sinks: Vec<Box<dyn AnyDimSink>>,
     on_ready: impl FnOnce(&Ready),
 ) -> Result<ServeSummary, ServeError> {
-    crate::with_dimension!(scene.case.dimension, D => serve_dim::<D>(scene, opts, on_ready))
+    crate::with_dimension!(scene.case.dimension, D => serve_dim::<D>(scene, opts, sinks, on_ready))
 }
 
 fn text(payload: &[u8]) -> String {
@@ -413,6 +416,7 @@ fn declare_inputs(
 fn serve_dim<const D: usize>(
     scene: &Scene,
     opts: &ServeOptions,
+    sinks: Vec<Box<dyn AnyDimSink>>,
     on_ready: impl FnOnce(&Ready),
 ) -> Result<ServeSummary, ServeError> {
     let keys = KeySpace::new(&opts.name).map_err(ServeError::Name)?;
@@ -435,6 +439,9 @@ fn serve_dim<const D: usize>(
     let status = Arc::new(Mutex::new(Status::default()));
     let sink = ZenohSink::new(&session, &keys, Arc::clone(&status), opts.lockstep);
     runner.add_sink(Box::new(sink.map_err(zerr)?));
+    for s in sinks {
+        runner.add_any_sink(s);
+    }
     let (tx, rx): (Sender<Command>, Receiver<Command>) = channel();
     let inputs = declare_inputs(&session, &keys, &tx)?;
     drop(tx);
