@@ -97,12 +97,30 @@ fn parse_set(s: &str) -> Result<(String, String), String> {
 /// The log files of `imps run` and `imps serve` (each written on a writer thread of its
 /// own: `imps::io::background`).
 #[derive(clap::Args, Debug, Default)]
-struct LogArgs {}
+struct LogArgs {
+    /// Write a Rerun recording (`.rrd`, open with `rerun FILE`; docs/logs.md).
+    #[arg(long, value_name = "FILE")]
+    rrd: Option<PathBuf>,
+}
+
+/// Frames of a log when the case gives no `output.interval` (as `imps serve`).
+const LOG_INTERVAL: usize = 10;
 
 impl LogArgs {
-    /// The sinks of the logs asked for.
-    fn sinks(&self, _scene: &Scene) -> Vec<Box<dyn AnyDimSink>> {
-        Vec::new()
+    /// Whether any log is asked for.
+    fn any(&self) -> bool {
+        self.rrd.is_some()
+    }
+
+    /// The sinks of the logs asked for (each file is created here, so a path that cannot
+    /// be written fails before the run).
+    fn sinks(&self, scene: &Scene) -> Result<Vec<Box<dyn AnyDimSink>>, String> {
+        let mut sinks: Vec<Box<dyn AnyDimSink>> = Vec::new();
+        if let Some(path) = &self.rrd {
+            let rrd = imps::io::rerun::RerunSink::new(path, scene).map_err(|e| e.to_string())?;
+            sinks.push(Box::new(imps::io::background::Background::new::<2>(rrd)));
+        }
+        Ok(sinks)
     }
 }
 
@@ -247,10 +265,19 @@ fn main() -> ExitCode {
             quiet,
             logs,
         } => {
-            let scene = match load(&case, &set) {
+            let mut scene = match load(&case, &set) {
                 Ok(s) => s,
                 Err(code) => return code,
             };
+            // A log without frames would hold only the final state.
+            if logs.any() && scene.case.output.interval == 0 {
+                let mut set = set.clone();
+                set.push(("output.interval".into(), LOG_INTERVAL.to_string()));
+                scene = match load(&case, &set) {
+                    Ok(s) => s,
+                    Err(code) => return code,
+                };
+            }
             if !quiet {
                 let effects = scene.effects().names();
                 let scheduled: Vec<&str> = scene
@@ -281,7 +308,13 @@ fn main() -> ExitCode {
                 );
             }
             let steps = steps.map(|s| s as usize);
-            let mut sinks = logs.sinks(&scene);
+            let mut sinks = match logs.sinks(&scene) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
             if !quiet {
                 sinks.extend(Progress::of(&scene, steps));
             }
@@ -415,7 +448,14 @@ fn main() -> ExitCode {
                 steps: steps.map(|s| s as usize),
                 interval: interval.map(|s| s as usize),
             };
-            let served = imps::serve::serve(&scene, &opts, logs.sinks(&scene), |r| {
+            let sinks = match logs.sinks(&scene) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+            let served = imps::serve::serve(&scene, &opts, sinks, |r| {
                 eprintln!(
                     "imps serve: ready: {} on {} ({} particles, {}, frames every {} steps)",
                     r.prefix,

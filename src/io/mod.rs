@@ -11,6 +11,8 @@ pub mod background;
 pub mod csv;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
+#[cfg(feature = "rerun")]
+pub mod rerun;
 pub mod summary;
 
 use crate::boundary::CorrectionGrid;

@@ -1,0 +1,233 @@
+//! `--rrd FILE` (docs/logs.md, "Rerun recordings"): `imps run` writes a complete Rerun
+//! recording, read back by the Python `rerun-sdk` of the crate's version
+//! (`tools/check_rrd.py`: `rerun rrd verify`, then the particles, the time series, the
+//! wall and the static data), its last frame equal to the run's `final.csv`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// A fresh directory under the target directory.
+fn tmp(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("rerun-{name}"));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// `imps run ARGS`, which must succeed.
+fn imps_run(args: &[&str]) {
+    let o = Command::new(env!("CARGO_BIN_EXE_imps"))
+        .arg("run")
+        .args(args)
+        .output()
+        .expect("imps runs");
+    assert!(
+        o.status.success(),
+        "imps run {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// The interpreter of `tools/check_rrd.py`: `IMPS_PYTHON` (set by `tools/test.sh`), else
+/// `python3`; `None` (the test is skipped, outside CI) when it lacks `rerun-sdk`.
+fn python() -> Option<std::ffi::OsString> {
+    let py = std::env::var_os("IMPS_PYTHON").unwrap_or_else(|| "python3".into());
+    let ok = Command::new(&py)
+        .args(["-c", "import rerun.experimental"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI: {py:?} lacks rerun-sdk (tools/test.sh installs tools/requirements.txt)"
+        );
+        eprintln!("skipped the rerun-sdk reader: {py:?} lacks rerun-sdk (run tools/test.sh)");
+        return None;
+    }
+    Some(py)
+}
+
+/// The number of data rows of a CSV file.
+fn csv_rows(p: &Path) -> usize {
+    std::fs::read_to_string(p).unwrap().lines().count() - 1
+}
+
+/// A complete `.rrd` file: the stream header `RRF2` first, and the stream footer written at
+/// the end (the file is larger than its header).
+fn assert_complete(rrd: &Path) {
+    let bytes = std::fs::read(rrd).unwrap();
+    assert!(bytes.len() > 1000, "{} bytes", bytes.len());
+    assert_eq!(&bytes[..4], b"RRF2", "not an .rrd stream");
+}
+
+/// `tools/check_rrd.py` on `rrd`; its JSON summary.
+fn check_rrd(py: &std::ffi::OsStr, rrd: &Path, extra: &[&str]) -> serde_json::Value {
+    let o = Command::new(py)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tools/check_rrd.py"))
+        .arg(rrd)
+        .args(extra)
+        .output()
+        .expect("python runs");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "check_rrd.py failed: {out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_str(out.trim()).expect("check_rrd.py prints JSON")
+}
+
+/// The command: 60 steps of the paper's case, frames every 10 steps (the default
+/// of a log when the case has no `output.interval`).
+#[test]
+fn a_2d_run_writes_a_recording_rerun_reads() {
+    let dir = tmp("circle");
+    let rrd = dir.join("r.rrd");
+    imps_run(&[
+        "cases/hydrostatic_circle.toml",
+        "--steps",
+        "60",
+        "--rrd",
+        rrd.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_complete(&rrd);
+    let particles = csv_rows(&dir.join("final.csv"));
+    assert_eq!(particles, 2420);
+    let Some(py) = python() else { return };
+    let csv = dir.join("final.csv");
+    let r = check_rrd(
+        &py,
+        &rrd,
+        &[
+            "--dimension",
+            "2",
+            "--frames",
+            "6",
+            "--steps",
+            "60",
+            "--particles",
+            &particles.to_string(),
+            "--final-csv",
+            csv.to_str().unwrap(),
+            "--precompute",
+        ],
+    );
+    assert_eq!(r["frames"], serde_json::json!([10, 20, 30, 40, 50, 60]));
+    assert_eq!(r["final_csv_rows_compared"], particles);
+}
+
+/// The sphere, coarser (`l = 0.04`) and short: `Points3D` and the wall as a `Mesh3D`; the
+/// case's own `output.interval` (here 4) sets the frames, and the final state (step 10,
+/// off the interval) is a frame of its own.
+#[test]
+fn a_3d_run_writes_points_and_a_mesh() {
+    let dir = tmp("sphere");
+    let rrd = dir.join("s.rrd");
+    imps_run(&[
+        "cases/hydrostatic_sphere.toml",
+        "--steps",
+        "10",
+        "--set",
+        "numerics.spacing=0.04",
+        "--set",
+        "output.interval=4",
+        "--rrd",
+        rrd.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_complete(&rrd);
+    let particles = csv_rows(&dir.join("final.csv"));
+    let Some(py) = python() else { return };
+    let csv = dir.join("final.csv");
+    let r = check_rrd(
+        &py,
+        &rrd,
+        &[
+            "--dimension",
+            "3",
+            "--frames",
+            "3",
+            "--steps",
+            "10",
+            "--particles",
+            &particles.to_string(),
+            "--final-csv",
+            csv.to_str().unwrap(),
+            "--precompute",
+        ],
+    );
+    assert_eq!(r["frames"], serde_json::json!([4, 8, 10]));
+    assert_eq!(r["final_csv_rows_compared"], particles);
+}
+
+/// A run that diverges still leaves a complete recording: the frames up to the failure,
+/// the final state, every completed step's statistics, and the error as a `TextLog`.
+#[test]
+fn a_diverged_run_ends_its_recording_with_the_error() {
+    let dir = tmp("diverged");
+    let rrd = dir.join("d.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_imps"))
+        .args(["run", "cases/hydrostatic_circle_tight.toml", "-q", "--steps", "200"])
+        .args(["--set", "wall.model=flat", "--set", "numerics.dt=0.03"])
+        .args(["--set", "start.settle_steps=0", "--out"])
+        .arg(&dir)
+        .arg("--rrd")
+        .arg(&rrd)
+        .output()
+        .expect("imps runs");
+    assert_eq!(o.status.code(), Some(1));
+    assert_complete(&rrd);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+            .unwrap();
+    let steps = summary["steps"].as_u64().unwrap();
+    assert!(steps < 200);
+    let particles = csv_rows(&dir.join("final.csv"));
+    let Some(py) = python() else { return };
+    // Frames every 10 steps, and the final state when it is off the interval.
+    let mut frames: Vec<u64> = (1..=steps / 10).map(|k| 10 * k).collect();
+    if steps % 10 != 0 {
+        frames.push(steps);
+    }
+    let csv = dir.join("final.csv");
+    let r = check_rrd(
+        &py,
+        &rrd,
+        &[
+            "--dimension",
+            "2",
+            "--frames",
+            &frames.len().to_string(),
+            "--steps",
+            &steps.to_string(),
+            "--particles",
+            &particles.to_string(),
+            "--final-csv",
+            csv.to_str().unwrap(),
+            "--error",
+            "diverged",
+        ],
+    );
+    assert_eq!(r["frames"], serde_json::json!(frames));
+}
+
+/// A file that cannot be created fails the run before it starts, with the path named.
+#[test]
+fn an_unwritable_path_fails_at_once() {
+    let dir = tmp("bad");
+    let rrd = dir.join("no/such/dir/r.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_imps"))
+        .args(["run", "cases/hydrostatic_circle.toml", "--steps", "5", "--quiet"])
+        .arg("--rrd")
+        .arg(&rrd)
+        .output()
+        .expect("imps runs");
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("cannot create") && err.contains("r.rrd"), "{err}");
+}
