@@ -12,6 +12,8 @@ pub mod csv;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
 pub mod summary;
+#[cfg(feature = "wall-shape")]
+pub mod wall_shape;
 
 use crate::boundary::CorrectionGrid;
 use crate::geometry::{Aabb, Params, Vector, Wall};
