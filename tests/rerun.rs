@@ -166,15 +166,29 @@ fn a_3d_run_writes_points_and_a_mesh() {
 }
 
 /// A run that diverges still leaves a complete recording: the frames up to the failure,
-/// the final state, every completed step's statistics, and the error as a `TextLog`.
+/// the state it stopped in (the one `final.csv` holds), every completed step's statistics,
+/// and the error as a `TextLog`.
 #[test]
 fn a_diverged_run_ends_its_recording_with_the_error() {
     let dir = tmp("diverged");
     let rrd = dir.join("d.rrd");
+    // The tight circle with a far too large step diverges within a few steps.
     let o = Command::new(env!("CARGO_BIN_EXE_imps"))
-        .args(["run", "cases/hydrostatic_circle_tight.toml", "-q", "--steps", "200"])
-        .args(["--set", "wall.model=flat", "--set", "numerics.dt=0.03"])
-        .args(["--set", "start.settle_steps=0", "--out"])
+        .args([
+            "run",
+            "cases/hydrostatic_circle_tight.toml",
+            "-q",
+            "--steps",
+            "200",
+        ])
+        .args(["--set", "wall.model=flat", "--set", "numerics.dt=0.006"])
+        .args([
+            "--set",
+            "start.settle_steps=0",
+            "--set",
+            "output.interval=2",
+        ])
+        .arg("--out")
         .arg(&dir)
         .arg("--rrd")
         .arg(&rrd)
@@ -183,17 +197,13 @@ fn a_diverged_run_ends_its_recording_with_the_error() {
     assert_eq!(o.status.code(), Some(1));
     assert_complete(&rrd);
     let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let steps = summary["steps"].as_u64().unwrap();
-    assert!(steps < 200);
+    assert!((2..200).contains(&steps), "{steps} steps");
     let particles = csv_rows(&dir.join("final.csv"));
     let Some(py) = python() else { return };
-    // Frames every 10 steps, and the final state when it is off the interval.
-    let mut frames: Vec<u64> = (1..=steps / 10).map(|k| 10 * k).collect();
-    if steps % 10 != 0 {
-        frames.push(steps);
-    }
+    // Frames every 2 steps, then the state the run stopped in.
+    let interval_frames = steps / 2;
     let csv = dir.join("final.csv");
     let r = check_rrd(
         &py,
@@ -202,7 +212,7 @@ fn a_diverged_run_ends_its_recording_with_the_error() {
             "--dimension",
             "2",
             "--frames",
-            &frames.len().to_string(),
+            &(interval_frames + 1).to_string(),
             "--steps",
             &steps.to_string(),
             "--particles",
@@ -213,7 +223,16 @@ fn a_diverged_run_ends_its_recording_with_the_error() {
             "diverged",
         ],
     );
-    assert_eq!(r["frames"], serde_json::json!(frames));
+    let frames: Vec<u64> = r["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_u64().unwrap())
+        .collect();
+    let want: Vec<u64> = (1..=interval_frames).map(|k| 2 * k).collect();
+    assert_eq!(frames[..want.len()], want[..]);
+    assert!(frames[want.len()] > steps / 2 * 2);
+    assert_eq!(r["final_csv_rows_compared"], particles);
 }
 
 /// A file that cannot be created fails the run before it starts, with the path named.
@@ -222,12 +241,21 @@ fn an_unwritable_path_fails_at_once() {
     let dir = tmp("bad");
     let rrd = dir.join("no/such/dir/r.rrd");
     let o = Command::new(env!("CARGO_BIN_EXE_imps"))
-        .args(["run", "cases/hydrostatic_circle.toml", "--steps", "5", "--quiet"])
+        .args([
+            "run",
+            "cases/hydrostatic_circle.toml",
+            "--steps",
+            "5",
+            "--quiet",
+        ])
         .arg("--rrd")
         .arg(&rrd)
         .output()
         .expect("imps runs");
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("cannot create") && err.contains("r.rrd"), "{err}");
+    assert!(
+        err.contains("cannot create") && err.contains("r.rrd"),
+        "{err}"
+    );
 }

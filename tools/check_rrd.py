@@ -72,8 +72,12 @@ def main() -> int:
         if not ok:
             failures.append(what)
 
+    # CI=1: the Rerun CLI sends no usage analytics (it skips them on CI).
     verify = subprocess.run(
-        [rerun_cli(), "rrd", "verify", a.file], capture_output=True, text=True
+        [rerun_cli(), "rrd", "verify", a.file],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CI": "1"},
     )
     check(
         verify.returncode == 0,

@@ -14,6 +14,8 @@ pub mod foxglove;
 #[cfg(feature = "rerun")]
 pub mod rerun;
 pub mod summary;
+#[cfg(feature = "wall-shape")]
+pub mod wall_shape;
 
 use crate::boundary::CorrectionGrid;
 use crate::geometry::{Aabb, Params, Vector, Wall};

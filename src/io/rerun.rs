@@ -31,19 +31,17 @@ use super::wall_shape::{wall_shape, WallShape};
 use super::{Frame, RunInfo, SceneView, Sink, SinkResult, StepView};
 use crate::geometry::{Aabb, Vector, Wall};
 use crate::scene::Scene;
-use ::rerun::blueprint::{
-    Blueprint, BlueprintActivation, ContainerLike, Grid, Horizontal, Spatial2DView,
-    Spatial3DView, Tabs, TextDocumentView, TimeSeriesView,
+use re_build_info::CrateVersion;
+use re_sdk::blueprint::{
+    Blueprint, BlueprintActivation, ContainerLike, Grid, Horizontal, Spatial2DView, Spatial3DView,
+    Tabs, TextDocumentView, TimeSeriesView,
 };
-use ::rerun::external::arrow::array::{ArrayRef, UInt32Array};
-use ::rerun::external::re_build_info::CrateVersion;
-use ::rerun::external::re_log_encoding::{EncodingOptions, Encoder};
-use ::rerun::log::LogMsg;
-use ::rerun::sink::{LogSink, SinkFlushError};
-use ::rerun::{
-    archetypes, components, AnyValues, AsComponents, DynamicArchetype, RecordingStream,
-    RecordingStreamBuilder, TimeColumn,
-};
+use re_sdk::external::arrow::array::{ArrayRef, UInt32Array};
+use re_sdk::external::re_log_encoding::{Encoder, EncodingOptions};
+use re_sdk::log::{LogMsg, TimeColumn};
+use re_sdk::sink::{LogSink, SinkFlushError};
+use re_sdk::{AsComponents, RecordingStream, RecordingStreamBuilder};
+use re_sdk_types::{archetypes, components, datatypes, AnyValues, DynamicArchetype};
 use std::any::Any;
 use std::fs::File;
 use std::io::BufWriter;
@@ -144,7 +142,8 @@ struct FileState {
 
 impl RrdFile {
     fn create(path: &Path) -> Result<Self, Error> {
-        let file = File::create(path).map_err(|e| format!("cannot create {}: {e}", path.display()))?;
+        let file =
+            File::create(path).map_err(|e| format!("cannot create {}: {e}", path.display()))?;
         let encoder = Encoder::new_eager(
             CrateVersion::LOCAL,
             EncodingOptions::PROTOBUF_COMPRESSED,
@@ -246,7 +245,6 @@ struct WallState<const D: usize> {
 /// The Rerun recording sink (see the module documentation and `docs/logs.md`).
 pub struct RerunSink {
     path: PathBuf,
-    case: String,
     file: Arc<RrdFile>,
     /// `None` once finished.
     rec: Option<RecordingStream>,
@@ -286,7 +284,6 @@ impl RerunSink {
         rec.set_log_time_enabled(false);
         Ok(Self {
             path,
-            case: scene.name.clone(),
             file,
             rec: Some(rec),
             density: scene.case.physics.density,
@@ -444,9 +441,7 @@ impl RerunSink {
                     &archetypes::Mesh3D::new(vertices)
                         .with_vertex_normals(normals)
                         .with_triangle_indices(triangles)
-                        .with_albedo_factor(components::AlbedoFactor::from([
-                            160u8, 160, 170, 110,
-                        ])),
+                        .with_albedo_factor(components::AlbedoFactor::from([160u8, 160, 170, 110])),
                 )?;
             }
         }
@@ -598,7 +593,11 @@ impl<const D: usize> Sink<D> for RerunSink {
         let l = self.spacing as f32;
         let rec = self.rec()?;
         let dummy_sets = [
-            ("precompute/dummies_raw", scene.dummies_raw, [150u8, 150, 150]),
+            (
+                "precompute/dummies_raw",
+                scene.dummies_raw,
+                [150u8, 150, 150],
+            ),
             ("precompute/dummies", scene.dummies, [230u8, 120, 20]),
         ];
         for (entity, points, [r, g, b]) in dummy_sets {
@@ -615,7 +614,9 @@ impl<const D: usize> Sink<D> for RerunSink {
                         .with_colors(color),
                 )?;
             } else {
-                let xs = points.iter().map(|v| [v[0] as f32, v[1] as f32, v[2] as f32]);
+                let xs = points
+                    .iter()
+                    .map(|v| [v[0] as f32, v[1] as f32, v[2] as f32]);
                 rec.log_static(
                     entity,
                     &archetypes::Points3D::new(xs)
@@ -715,7 +716,7 @@ impl<const D: usize> Sink<D> for RerunSink {
 /// coordinate and the spacing.
 fn log_correction(
     rec: &RecordingStream,
-    parts: &crate::boundary::GridParts,
+    parts: &crate::boundary::corrected::GridParts,
     dimension: usize,
     spacing: f64,
     re: f64,
@@ -758,17 +759,20 @@ fn log_correction(
             image.extend((0..nx).map(|col| density(col + nx * row) as f32));
         }
         let y_top = parts.origin[1] + (ny - 1) as f64 * parts.h;
-        let data = ::rerun::datatypes::TensorData::new(
+        let data = datatypes::TensorData::new(
             vec![ny as u64, nx as u64],
-            ::rerun::datatypes::TensorBuffer::F32(image.into()),
+            datatypes::TensorBuffer::F32(image.into()),
         )
         .with_dim_names([
             format!("y: row 0 at {y_top:.6} m, step -{:.6} m", parts.h),
-            format!("x: column 0 at {:.6} m, step {:.6} m", parts.origin[0], parts.h),
+            format!(
+                "x: column 0 at {:.6} m, step {:.6} m",
+                parts.origin[0], parts.h
+            ),
         ]);
         rec.log_static(
             "precompute/c_m_grid",
-            &archetypes::Tensor::new(data).with_value_range(C_M_RANGE),
+            &archetypes::Tensor::new(data).with_value_range([C_M_RANGE.0, C_M_RANGE.1]),
         )?;
     } else {
         let points = archetypes::Points3D::new(near.iter().map(|&i| node(i)))
