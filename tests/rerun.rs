@@ -60,21 +60,60 @@ fn assert_complete(rrd: &Path) {
     assert_eq!(&bytes[..4], b"RRF2", "not an .rrd stream");
 }
 
-/// `tools/check_rrd.py` on `rrd`; its JSON summary.
-fn check_rrd(py: &std::ffi::OsStr, rrd: &Path, extra: &[&str]) -> serde_json::Value {
-    let o = Command::new(py)
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tools/check_rrd.py"))
+/// What a recording must hold (the arguments of `tools/check_rrd.py`).
+struct Expect<'a> {
+    dimension: usize,
+    frames: u64,
+    steps: u64,
+    /// Also the dummies and the `C_m` nodes (corrected model).
+    precompute: bool,
+    /// Text of the run's error log.
+    error: Option<&'a str>,
+}
+
+/// `tools/check_rrd.py` on the recording `rrd` of a run with `--out dir` (its last frame
+/// compared with `dir/final.csv`, which also gives the particle count), with the
+/// interpreter `python()` finds; its JSON summary, or `None` when skipped. Asserts that
+/// every row of `final.csv` was compared.
+fn check_rrd(rrd: &Path, dir: &Path, e: Expect) -> Option<serde_json::Value> {
+    let py = python()?;
+    let csv = dir.join("final.csv");
+    let particles = csv_rows(&csv);
+    let mut cmd = Command::new(py);
+    cmd.arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tools/check_rrd.py"))
         .arg(rrd)
-        .args(extra)
-        .output()
-        .expect("python runs");
+        .args(["--dimension", &e.dimension.to_string()])
+        .args(["--frames", &e.frames.to_string()])
+        .args(["--steps", &e.steps.to_string()])
+        .args(["--particles", &particles.to_string()])
+        .arg("--final-csv")
+        .arg(&csv);
+    if e.precompute {
+        cmd.arg("--precompute");
+    }
+    if let Some(text) = e.error {
+        cmd.args(["--error", text]);
+    }
+    let o = cmd.output().expect("python runs");
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
         "check_rrd.py failed: {out}\n{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    serde_json::from_str(out.trim()).expect("check_rrd.py prints JSON")
+    let r: serde_json::Value = serde_json::from_str(out.trim()).expect("check_rrd.py prints JSON");
+    assert_eq!(r["final_csv_rows_compared"], particles);
+    Some(r)
+}
+
+/// The frame steps of a summary.
+fn frames(r: &serde_json::Value) -> Vec<u64> {
+    r["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_u64().unwrap())
+        .collect()
 }
 
 /// The command: 60 steps of the paper's case, frames every 10 steps (the default
@@ -94,29 +133,17 @@ fn a_2d_run_writes_a_recording_rerun_reads() {
         "--quiet",
     ]);
     assert_complete(&rrd);
-    let particles = csv_rows(&dir.join("final.csv"));
-    assert_eq!(particles, 2420);
-    let Some(py) = python() else { return };
-    let csv = dir.join("final.csv");
-    let r = check_rrd(
-        &py,
-        &rrd,
-        &[
-            "--dimension",
-            "2",
-            "--frames",
-            "6",
-            "--steps",
-            "60",
-            "--particles",
-            &particles.to_string(),
-            "--final-csv",
-            csv.to_str().unwrap(),
-            "--precompute",
-        ],
-    );
-    assert_eq!(r["frames"], serde_json::json!([10, 20, 30, 40, 50, 60]));
-    assert_eq!(r["final_csv_rows_compared"], particles);
+    assert_eq!(csv_rows(&dir.join("final.csv")), 2420);
+    let expect = Expect {
+        dimension: 2,
+        frames: 6,
+        steps: 60,
+        precompute: true,
+        error: None,
+    };
+    if let Some(r) = check_rrd(&rrd, &dir, expect) {
+        assert_eq!(frames(&r), [10, 20, 30, 40, 50, 60]);
+    }
 }
 
 /// The sphere, coarser (`l = 0.04`) and short: `Points3D` and the wall as a `Mesh3D`; the
@@ -141,28 +168,16 @@ fn a_3d_run_writes_points_and_a_mesh() {
         "--quiet",
     ]);
     assert_complete(&rrd);
-    let particles = csv_rows(&dir.join("final.csv"));
-    let Some(py) = python() else { return };
-    let csv = dir.join("final.csv");
-    let r = check_rrd(
-        &py,
-        &rrd,
-        &[
-            "--dimension",
-            "3",
-            "--frames",
-            "3",
-            "--steps",
-            "10",
-            "--particles",
-            &particles.to_string(),
-            "--final-csv",
-            csv.to_str().unwrap(),
-            "--precompute",
-        ],
-    );
-    assert_eq!(r["frames"], serde_json::json!([4, 8, 10]));
-    assert_eq!(r["final_csv_rows_compared"], particles);
+    let expect = Expect {
+        dimension: 3,
+        frames: 3,
+        steps: 10,
+        precompute: true,
+        error: None,
+    };
+    if let Some(r) = check_rrd(&rrd, &dir, expect) {
+        assert_eq!(frames(&r), [4, 8, 10]);
+    }
 }
 
 /// A run that diverges still leaves a complete recording: the frames up to the failure,
@@ -174,21 +189,15 @@ fn a_diverged_run_ends_its_recording_with_the_error() {
     let rrd = dir.join("d.rrd");
     // The tight circle with a far too large step diverges within a few steps.
     let o = Command::new(env!("CARGO_BIN_EXE_imps"))
+        .args(["run", "cases/hydrostatic_circle_tight.toml", "-q"])
+        .args(["--steps", "200", "--set", "wall.model=flat"])
         .args([
-            "run",
-            "cases/hydrostatic_circle_tight.toml",
-            "-q",
-            "--steps",
-            "200",
-        ])
-        .args(["--set", "wall.model=flat", "--set", "numerics.dt=0.006"])
-        .args([
+            "--set",
+            "numerics.dt=0.006",
             "--set",
             "start.settle_steps=0",
-            "--set",
-            "output.interval=2",
         ])
-        .arg("--out")
+        .args(["--set", "output.interval=2", "--out"])
         .arg(&dir)
         .arg("--rrd")
         .arg(&rrd)
@@ -196,43 +205,25 @@ fn a_diverged_run_ends_its_recording_with_the_error() {
         .expect("imps runs");
     assert_eq!(o.status.code(), Some(1));
     assert_complete(&rrd);
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let summary = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+    let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
     let steps = summary["steps"].as_u64().unwrap();
     assert!((2..200).contains(&steps), "{steps} steps");
-    let particles = csv_rows(&dir.join("final.csv"));
-    let Some(py) = python() else { return };
     // Frames every 2 steps, then the state the run stopped in.
     let interval_frames = steps / 2;
-    let csv = dir.join("final.csv");
-    let r = check_rrd(
-        &py,
-        &rrd,
-        &[
-            "--dimension",
-            "2",
-            "--frames",
-            &(interval_frames + 1).to_string(),
-            "--steps",
-            &steps.to_string(),
-            "--particles",
-            &particles.to_string(),
-            "--final-csv",
-            csv.to_str().unwrap(),
-            "--error",
-            "diverged",
-        ],
-    );
-    let frames: Vec<u64> = r["frames"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|f| f.as_u64().unwrap())
-        .collect();
-    let want: Vec<u64> = (1..=interval_frames).map(|k| 2 * k).collect();
-    assert_eq!(frames[..want.len()], want[..]);
-    assert!(frames[want.len()] > steps / 2 * 2);
-    assert_eq!(r["final_csv_rows_compared"], particles);
+    let expect = Expect {
+        dimension: 2,
+        frames: interval_frames + 1,
+        steps,
+        precompute: false,
+        error: Some("diverged"),
+    };
+    if let Some(r) = check_rrd(&rrd, &dir, expect) {
+        let got = frames(&r);
+        let want: Vec<u64> = (1..=interval_frames).map(|k| 2 * k).collect();
+        assert_eq!(got[..want.len()], want[..]);
+        assert!(got[want.len()] > 2 * interval_frames);
+    }
 }
 
 /// A file that cannot be created fails the run before it starts, with the path named.
@@ -241,14 +232,8 @@ fn an_unwritable_path_fails_at_once() {
     let dir = tmp("bad");
     let rrd = dir.join("no/such/dir/r.rrd");
     let o = Command::new(env!("CARGO_BIN_EXE_imps"))
-        .args([
-            "run",
-            "cases/hydrostatic_circle.toml",
-            "--steps",
-            "5",
-            "--quiet",
-        ])
-        .arg("--rrd")
+        .args(["run", "cases/hydrostatic_circle.toml", "--quiet"])
+        .args(["--steps", "5", "--rrd"])
         .arg(&rrd)
         .output()
         .expect("imps runs");
