@@ -76,18 +76,31 @@ struct Expect<'a> {
 /// interpreter `python()` finds; its JSON summary, or `None` when skipped. Asserts that
 /// every row of `final.csv` was compared.
 fn check_rrd(rrd: &Path, dir: &Path, e: Expect) -> Option<serde_json::Value> {
-    let py = python()?;
     let csv = dir.join("final.csv");
     let particles = csv_rows(&csv);
+    let r = check_rrd_of(rrd, particles, Some(&csv), e)?;
+    assert_eq!(r["final_csv_rows_compared"], particles);
+    Some(r)
+}
+
+/// `tools/check_rrd.py` on `rrd` with `particles` per frame, against `csv` when given.
+fn check_rrd_of(
+    rrd: &Path,
+    particles: usize,
+    csv: Option<&Path>,
+    e: Expect,
+) -> Option<serde_json::Value> {
+    let py = python()?;
     let mut cmd = Command::new(py);
     cmd.arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tools/check_rrd.py"))
         .arg(rrd)
         .args(["--dimension", &e.dimension.to_string()])
         .args(["--frames", &e.frames.to_string()])
         .args(["--steps", &e.steps.to_string()])
-        .args(["--particles", &particles.to_string()])
-        .arg("--final-csv")
-        .arg(&csv);
+        .args(["--particles", &particles.to_string()]);
+    if let Some(csv) = csv {
+        cmd.arg("--final-csv").arg(csv);
+    }
     if e.precompute {
         cmd.arg("--precompute");
     }
@@ -101,9 +114,7 @@ fn check_rrd(rrd: &Path, dir: &Path, e: Expect) -> Option<serde_json::Value> {
         "check_rrd.py failed: {out}\n{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    let r: serde_json::Value = serde_json::from_str(out.trim()).expect("check_rrd.py prints JSON");
-    assert_eq!(r["final_csv_rows_compared"], particles);
-    Some(r)
+    Some(serde_json::from_str(out.trim()).expect("check_rrd.py prints JSON"))
 }
 
 /// The frame steps of a summary.
@@ -223,6 +234,79 @@ fn a_diverged_run_ends_its_recording_with_the_error() {
         let want: Vec<u64> = (1..=interval_frames).map(|k| 2 * k).collect();
         assert_eq!(got[..want.len()], want[..]);
         assert!(got[want.len()] > 2 * interval_frames);
+    }
+}
+
+/// A moving wall (the piston tank, flat model for speed): the piston's ramp starts at
+/// t = 0.6 s (step 400), so the wall is logged at the start and again at each frame after
+/// a change, and every change's parameter is a time series.
+#[test]
+fn a_moving_wall_is_logged_again_after_it_moves() {
+    let dir = tmp("piston");
+    let rrd = dir.join("p.rrd");
+    imps_run(&[
+        "cases/piston_tank.toml",
+        "--steps",
+        "430",
+        "--set",
+        "wall.model=flat",
+        "--rrd",
+        rrd.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_complete(&rrd);
+    let expect = Expect {
+        dimension: 2,
+        frames: 43,
+        steps: 430,
+        precompute: false,
+        error: None,
+    };
+    if let Some(r) = check_rrd(&rrd, &dir, expect) {
+        assert_eq!(r["wall_steps"], serde_json::json!([0, 410, 420, 430]));
+        let changes = r["param_rows"]["stats/params/piston"].as_u64().unwrap();
+        assert!((29..=31).contains(&changes), "{changes} piston changes");
+        // The flat model recomputes nothing.
+        assert_eq!(r["recomputes"], 0);
+    }
+}
+
+/// `imps serve --rrd`: the same recording from the co-simulation unit (free-running, 20
+/// steps, frames every 10 by default), complete when the process ends.
+#[test]
+fn serve_writes_a_recording_too() {
+    let dir = tmp("serve");
+    let rrd = dir.join("v.rrd");
+    // A free port on the loopback interface.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .unwrap()
+        .port();
+    let o = Command::new(env!("CARGO_BIN_EXE_imps"))
+        .args(["serve", "cases/hydrostatic_circle.toml", "--steps", "20"])
+        .arg("--listen")
+        .arg(format!("tcp/127.0.0.1:{port}"))
+        .arg("--rrd")
+        .arg(&rrd)
+        .output()
+        .expect("imps serve runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_complete(&rrd);
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["steps"], 20);
+    let particles = summary["run"]["particles"].as_u64().unwrap() as usize;
+    assert_eq!(particles, 2420);
+    let expect = Expect {
+        dimension: 2,
+        frames: 2,
+        steps: 20,
+        precompute: true,
+        error: None,
+    };
+    if let Some(r) = check_rrd_of(&rrd, particles, None, expect) {
+        assert_eq!(frames(&r), [10, 20]);
     }
 }
 

@@ -151,7 +151,7 @@ def main() -> int:
     for e in PER_FRAME:
         check(sorted(temporal[e]) == sorted(frames), f"{e}: not logged at every frame")
 
-    wall = [row for row in temporal["wall"].values()]
+    wall = list(temporal["wall"].values())
     if a.dimension == 2:
         strips = [len(r["LineStrips2D:strips"]) for r in wall if "LineStrips2D:strips" in r]
         check(bool(strips) and all(n > 0 for n in strips), "no 2D wall line strips")
@@ -202,7 +202,9 @@ def main() -> int:
         "bytes": os.path.getsize(a.file),
         "frames": sorted(frames),
         "steps": len(temporal["stats/ppe_iterations"]),
-        "wall_logs": len(wall),
+        "wall_steps": sorted(temporal["wall"]),
+        "param_rows": {e: len(rows) for e, rows in temporal.items() if e.startswith("stats/params/")},
+        "recomputes": len(temporal["stats/recompute_seconds"]),
         "final_csv_rows_compared": compared,
         "failures": failures[:50],
     }))

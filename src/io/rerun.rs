@@ -223,6 +223,9 @@ impl LogSink for FileLogSink {
     }
 }
 
+/// A per-step series: its entity and its value in a row.
+type StepSeries = (&'static str, fn(&StepRow) -> f64);
+
 /// One step's statistics, until the next frame sends them.
 struct StepRow {
     step: i64,
@@ -257,8 +260,9 @@ pub struct RerunSink {
     scale: Option<PressureScale>,
     wall: Option<Box<dyn Any + Send>>,
     rows: Vec<StepRow>,
+    /// The step and time the run starts from (from [`Sink::begin`]).
+    start: (usize, f64),
     last_frame: Option<usize>,
-    frames: usize,
 }
 
 impl RerunSink {
@@ -298,19 +302,14 @@ impl RerunSink {
             scale: None,
             wall: None,
             rows: Vec::new(),
+            start: (0, 0.0),
             last_frame: None,
-            frames: 0,
         })
     }
 
     /// The file written.
     pub fn path(&self) -> &Path {
         &self.path
-    }
-
-    /// Frames logged so far.
-    pub fn frames(&self) -> usize {
-        self.frames
     }
 
     fn rec(&self) -> Result<&RecordingStream, Error> {
@@ -348,7 +347,7 @@ impl RerunSink {
                 TimeColumn::new_duration_secs("sim_time", rows.iter().map(|r| r.time)),
             ]
         };
-        let series: [(&str, fn(&StepRow) -> f64); 4] = [
+        let series: [StepSeries; 4] = [
             ("stats/ppe_iterations", |r| r.ppe_iterations),
             ("stats/ppe_residual", |r| r.ppe_residual),
             ("stats/max_speed", |r| r.max_speed),
@@ -504,7 +503,6 @@ impl RerunSink {
             rec.log("stats/pressure_mean", &archetypes::Scalars::new([p_mean]))?;
         }
         rec.log("stats/kinetic_energy", &archetypes::Scalars::new([ke]))?;
-        self.frames += 1;
         self.check()
     }
 
@@ -585,7 +583,7 @@ impl<const D: usize> Sink<D> for RerunSink {
         }
         self.last_frame = None;
         self.re = info.re;
-        self.at(info.start_step, info.start_time)?;
+        self.start = (info.start_step, info.start_time);
         Ok(())
     }
 
@@ -634,7 +632,8 @@ impl<const D: usize> Sink<D> for RerunSink {
             bounds: scene.bounds,
             dirty: true,
         }));
-        Ok(())
+        let (step, time) = self.start;
+        self.log_wall::<D>(step, time)
     }
 
     fn step(&mut self, view: &StepView<D>) -> SinkResult {
