@@ -14,18 +14,29 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-/// `imps run ARGS`, which must succeed.
-fn imps_run(args: &[&str]) {
+/// `imps run CASE ARGS --rrd DIR/r.rrd --out DIR --quiet` in a fresh directory `DIR`
+/// (named `name`), which must succeed and leave a complete recording; the directory and
+/// the recording.
+fn record(name: &str, case: &str, args: &[&str]) -> (PathBuf, PathBuf) {
+    let dir = tmp(name);
+    let rrd = dir.join("r.rrd");
     let o = Command::new(env!("CARGO_BIN_EXE_imps"))
-        .arg("run")
+        .args(["run", case])
         .args(args)
+        .arg("--rrd")
+        .arg(&rrd)
+        .arg("--out")
+        .arg(&dir)
+        .arg("--quiet")
         .output()
         .expect("imps runs");
     assert!(
         o.status.success(),
-        "imps run {args:?}: {}",
+        "imps run {case} {args:?}: {}",
         String::from_utf8_lossy(&o.stderr)
     );
+    assert_complete(&rrd);
+    (dir, rrd)
 }
 
 /// The interpreter of `tools/check_rrd.py`: `IMPS_PYTHON` (set by `tools/test.sh`), else
@@ -131,19 +142,11 @@ fn frames(r: &serde_json::Value) -> Vec<u64> {
 /// of a log when the case has no `output.interval`).
 #[test]
 fn a_2d_run_writes_a_recording_rerun_reads() {
-    let dir = tmp("circle");
-    let rrd = dir.join("r.rrd");
-    imps_run(&[
+    let (dir, rrd) = record(
+        "circle",
         "cases/hydrostatic_circle.toml",
-        "--steps",
-        "60",
-        "--rrd",
-        rrd.to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert_complete(&rrd);
+        &["--steps", "60"],
+    );
     assert_eq!(csv_rows(&dir.join("final.csv")), 2420);
     let expect = Expect {
         dimension: 2,
@@ -162,23 +165,18 @@ fn a_2d_run_writes_a_recording_rerun_reads() {
 /// off the interval) is a frame of its own.
 #[test]
 fn a_3d_run_writes_points_and_a_mesh() {
-    let dir = tmp("sphere");
-    let rrd = dir.join("s.rrd");
-    imps_run(&[
+    let (dir, rrd) = record(
+        "sphere",
         "cases/hydrostatic_sphere.toml",
-        "--steps",
-        "10",
-        "--set",
-        "numerics.spacing=0.04",
-        "--set",
-        "output.interval=4",
-        "--rrd",
-        rrd.to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert_complete(&rrd);
+        &[
+            "--steps",
+            "10",
+            "--set",
+            "numerics.spacing=0.04",
+            "--set",
+            "output.interval=4",
+        ],
+    );
     let expect = Expect {
         dimension: 3,
         frames: 3,
@@ -242,21 +240,11 @@ fn a_diverged_run_ends_its_recording_with_the_error() {
 /// a change, and every change's parameter is a time series.
 #[test]
 fn a_moving_wall_is_logged_again_after_it_moves() {
-    let dir = tmp("piston");
-    let rrd = dir.join("p.rrd");
-    imps_run(&[
+    let (dir, rrd) = record(
+        "piston",
         "cases/piston_tank.toml",
-        "--steps",
-        "430",
-        "--set",
-        "wall.model=flat",
-        "--rrd",
-        rrd.to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert_complete(&rrd);
+        &["--steps", "430", "--set", "wall.model=flat"],
+    );
     let expect = Expect {
         dimension: 2,
         frames: 43,
