@@ -1,6 +1,8 @@
 //! The `imps` command line: a thin `clap` front end over the library.
 
 use clap::{Parser, Subcommand};
+use imps::io::background::Background;
+use imps::io::mcap::McapSink;
 use imps::io::summary::Summary;
 use imps::io::{AnyDimSink, Frame, RunInfo, Sink, SinkResult, StepView};
 use imps::run::{run_case, RunError, RunOptions};
@@ -97,12 +99,38 @@ fn parse_set(s: &str) -> Result<(String, String), String> {
 /// The log files of `imps run` and `imps serve` (each written on a writer thread of its
 /// own: `imps::io::background`).
 #[derive(clap::Args, Debug, Default)]
-struct LogArgs {}
+struct LogArgs {
+    /// Write an MCAP log (Foxglove point clouds, the wall, stats, wall changes, the case
+    /// file and the run's facts; see docs/logs.md).
+    #[arg(long, value_name = "FILE")]
+    mcap: Option<PathBuf>,
+}
+
+/// Steps between frames of `imps run` when it writes a log and neither `--interval` nor
+/// the case's `output.interval` gives one (as `imps serve`).
+const LOG_INTERVAL: usize = 10;
 
 impl LogArgs {
-    /// The sinks of the logs asked for.
-    fn sinks(&self, _scene: &Scene) -> Vec<Box<dyn AnyDimSink>> {
-        Vec::new()
+    /// The MCAP log's path: the flag, else the case's `output.mcap`.
+    fn mcap_path(&self, scene: &Scene) -> Option<PathBuf> {
+        let case = scene.case.output.mcap.as_ref().map(PathBuf::from);
+        self.mcap.clone().or(case)
+    }
+
+    /// Whether any log is asked for.
+    fn any(&self, scene: &Scene) -> bool {
+        self.mcap_path(scene).is_some()
+    }
+
+    /// The sinks of the logs asked for, topics under `imps/<name>/` (default: the case
+    /// name); an error names the file that cannot be created.
+    fn sinks(&self, scene: &Scene, name: Option<&str>) -> Result<Vec<Box<dyn AnyDimSink>>, String> {
+        let mut sinks: Vec<Box<dyn AnyDimSink>> = Vec::new();
+        if let Some(path) = &self.mcap_path(scene) {
+            let sink = McapSink::create(path, name.map(str::to_string))?;
+            sinks.push(Box::new(Background::new(sink)));
+        }
+        Ok(sinks)
     }
 }
 
@@ -127,6 +155,10 @@ enum Command {
         /// No progress bar and no start banner.
         #[arg(long, short)]
         quiet: bool,
+        /// Steps between frames of the logs (default: the case's `output.interval`, else
+        /// 10 when a log is written; without a log only the final state is written).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        interval: Option<u64>,
         #[command(flatten)]
         logs: LogArgs,
     },
@@ -245,6 +277,7 @@ fn main() -> ExitCode {
             out,
             average_last,
             quiet,
+            interval,
             logs,
         } => {
             let scene = match load(&case, &set) {
@@ -281,7 +314,16 @@ fn main() -> ExitCode {
                 );
             }
             let steps = steps.map(|s| s as usize);
-            let mut sinks = logs.sinks(&scene);
+            let interval = interval.map(|n| n as usize).or_else(|| {
+                (logs.any(&scene) && scene.case.output.interval == 0).then_some(LOG_INTERVAL)
+            });
+            let mut sinks = match logs.sinks(&scene, None) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
             if !quiet {
                 sinks.extend(Progress::of(&scene, steps));
             }
@@ -289,6 +331,7 @@ fn main() -> ExitCode {
                 steps,
                 average_last,
                 out,
+                interval,
                 sinks,
             };
             match run_case(&scene, opts) {
@@ -353,6 +396,7 @@ fn main() -> ExitCode {
                 steps,
                 average_last,
                 out,
+                interval: None,
                 sinks: Progress::of(&scene, steps),
             };
             print_json(imps::analysis::run_hydrostatic(&scene, opts))
@@ -381,6 +425,7 @@ fn main() -> ExitCode {
                 steps,
                 average_last: 0,
                 out: Some(out.clone()),
+                interval: None,
                 sinks: Progress::of(&scene, steps),
             };
             print_json(
@@ -415,7 +460,14 @@ fn main() -> ExitCode {
                 steps: steps.map(|s| s as usize),
                 interval: interval.map(|s| s as usize),
             };
-            let served = imps::serve::serve(&scene, &opts, logs.sinks(&scene), |r| {
+            let sinks = match logs.sinks(&scene, Some(&opts.name)) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let served = imps::serve::serve(&scene, &opts, sinks, |r| {
                 eprintln!(
                     "imps serve: ready: {} on {} ({} particles, {}, frames every {} steps)",
                     r.prefix,

@@ -27,6 +27,9 @@ pub struct RunOptions {
     /// Directory for `final.csv`, `summary.json` and `case.toml` (default: the case's
     /// `output.dir`, else none).
     pub out: Option<PathBuf>,
+    /// Steps between frames (default: the case's `output.interval`; 0: only the final
+    /// state).
+    pub interval: Option<usize>,
     /// Further sinks (a progress bar, a log): they work in either dimension.
     pub sinks: Vec<Box<dyn AnyDimSink>>,
 }
@@ -126,6 +129,9 @@ pub fn run_runner<const D: usize>(
     }
     for s in opts.sinks {
         runner.add_any_sink(s);
+    }
+    if let Some(n) = opts.interval {
+        runner.set_interval(n);
     }
     let stepped = runner.run_steps(r.steps);
     let finished = runner.finish();

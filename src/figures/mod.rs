@@ -131,6 +131,7 @@ fn model_run(
     )?;
     let opts = RunOptions {
         average_last: average,
+        interval: None,
         sinks: extra(),
         ..RunOptions::default()
     };

@@ -52,20 +52,14 @@ fn lock(m: &Mutex<Failure>) -> std::sync::MutexGuard<'_, Failure> {
 
 impl<S> Background<S> {
     /// `sink` behind a queue of [`DEFAULT_CAPACITY`] calls.
-    pub fn new<const D: usize>(sink: S) -> Self
-    where
-        S: Sink<D>,
-    {
+    pub fn new(sink: S) -> Self {
         Self::with_capacity(sink, DEFAULT_CAPACITY)
     }
 
     /// `sink` behind a queue of `capacity` calls (at least 1).
-    pub fn with_capacity<const D: usize>(sink: S, capacity: usize) -> Self
-    where
-        S: Sink<D>,
-    {
+    pub fn with_capacity(sink: S, capacity: usize) -> Self {
         Self {
-            name: sink.name(),
+            name: String::new(),
             capacity: capacity.max(1),
             state: State::Idle(sink),
             error: Arc::new(Mutex::new(None)),
@@ -120,13 +114,17 @@ impl<S> Background<S> {
 
 impl<const D: usize, S: Sink<D>> Sink<D> for Background<S> {
     fn name(&self) -> String {
-        self.name.clone()
+        match &self.state {
+            State::Idle(s) => s.name(),
+            _ => self.name.clone(),
+        }
     }
 
     fn begin(&mut self, info: &RunInfo) -> SinkResult {
         let State::Idle(mut sink) = std::mem::replace(&mut self.state, State::Lost) else {
             return Err("the writer thread is already running".into());
         };
+        self.name = sink.name();
         // `begin` runs here, so that a file that cannot be opened fails the run at once.
         let begun = sink.begin(info);
         let (jobs, rx) = sync_channel::<Job<S>>(self.capacity);

@@ -1,103 +1,29 @@
-//! Foxglove's `foxglove.PointCloud` protobuf message for the particle field, used by the
-//! Zenoh frames (`imps serve`) and, later, the MCAP log.
-//!
-//! The message structs are declared here with `prost` to match Foxglove's `.proto` files
-//! field for field (same names, numbers and types: `foxglove/PointCloud.proto`,
-//! `PackedElementField.proto`, `Pose.proto`, `Vector3.proto`, `Quaternion.proto` and
-//! `google/protobuf/timestamp.proto`), so any protobuf decoder with Foxglove's schemas (for
-//! Python: the `foxglove-schemas-protobuf` package) reads them.
+//! Foxglove's messages for the particle field and the wall: `foxglove.PointCloud`, used by
+//! the Zenoh frames (`imps serve`) and the MCAP log, and `foxglove.SceneUpdate` for the
+//! wall in the MCAP log. The message types and their schemas (protobuf `FileDescriptorSet`s,
+//! what an MCAP schema record carries) are Foxglove's own, from the `foxglove` crate
+//! (`foxglove::schemas`), so any protobuf decoder with Foxglove's schemas (for Python: the
+//! `foxglove-schemas-protobuf` package) reads them.
 //!
 //! One point per fluid particle, every field `FLOAT64` (nothing is rounded), in this
-//! order with a stride of 64 bytes, little-endian:
-//! `x, y, z, vx, vy, vz, pressure, number_density` (`z = vz = 0` in 2D). `timestamp` is
-//! the simulation time, `frame_id` is `"world"`, and `pose` is the identity.
+//! order with a stride of 72 bytes, little-endian:
+//! `x, y, z, vx, vy, vz, pressure, number_density, id` (`z = vz = 0` in 2D). `timestamp`
+//! is the simulation time, `frame_id` is `"world"`, and `pose` is the identity.
 
+use super::wall_shape::WallShape;
 use super::Frame;
+use foxglove::schemas::{
+    line_primitive, packed_element_field::NumericType, Color, LinePrimitive, PackedElementField,
+    Point3, PointCloud, Pose, Quaternion, SceneEntity, SceneUpdate, Timestamp,
+    TriangleListPrimitive, Vector3,
+};
+use foxglove::Encode;
 use prost::Message;
 
-/// `google.protobuf.Timestamp`.
-#[derive(Clone, PartialEq, prost::Message)]
-pub struct Timestamp {
-    #[prost(int64, tag = "1")]
-    pub seconds: i64,
-    #[prost(int32, tag = "2")]
-    pub nanos: i32,
-}
-
-/// `foxglove.Vector3`.
-#[derive(Clone, PartialEq, prost::Message)]
-pub struct Vector3 {
-    #[prost(double, tag = "1")]
-    pub x: f64,
-    #[prost(double, tag = "2")]
-    pub y: f64,
-    #[prost(double, tag = "3")]
-    pub z: f64,
-}
-
-/// `foxglove.Quaternion`.
-#[derive(Clone, PartialEq, prost::Message)]
-pub struct Quaternion {
-    #[prost(double, tag = "1")]
-    pub x: f64,
-    #[prost(double, tag = "2")]
-    pub y: f64,
-    #[prost(double, tag = "3")]
-    pub z: f64,
-    #[prost(double, tag = "4")]
-    pub w: f64,
-}
-
-/// `foxglove.Pose`.
-#[derive(Clone, PartialEq, prost::Message)]
-pub struct Pose {
-    #[prost(message, optional, tag = "1")]
-    pub position: Option<Vector3>,
-    #[prost(message, optional, tag = "2")]
-    pub orientation: Option<Quaternion>,
-}
-
-/// `foxglove.PackedElementField.NumericType`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, prost::Enumeration)]
-#[repr(i32)]
-pub enum NumericType {
-    Unknown = 0,
-    Uint8 = 1,
-    Int8 = 2,
-    Uint16 = 3,
-    Int16 = 4,
-    Uint32 = 5,
-    Int32 = 6,
-    Float32 = 7,
-    Float64 = 8,
-}
-
-/// `foxglove.PackedElementField`.
-#[derive(Clone, PartialEq, prost::Message)]
-pub struct PackedElementField {
-    #[prost(string, tag = "1")]
-    pub name: String,
-    #[prost(fixed32, tag = "2")]
-    pub offset: u32,
-    #[prost(enumeration = "NumericType", tag = "3")]
-    pub r#type: i32,
-}
-
-/// `foxglove.PointCloud`.
-#[derive(Clone, PartialEq, prost::Message)]
-pub struct PointCloud {
-    #[prost(message, optional, tag = "1")]
-    pub timestamp: Option<Timestamp>,
-    #[prost(string, tag = "2")]
-    pub frame_id: String,
-    #[prost(message, optional, tag = "3")]
-    pub pose: Option<Pose>,
-    #[prost(fixed32, tag = "4")]
-    pub point_stride: u32,
-    #[prost(message, repeated, tag = "5")]
-    pub fields: Vec<PackedElementField>,
-    #[prost(bytes = "vec", tag = "6")]
-    pub data: Vec<u8>,
+/// The schema of a Foxglove message type: name, encoding (`protobuf`) and the
+/// `FileDescriptorSet` bytes.
+pub fn schema<T: Encode>() -> foxglove::Schema {
+    T::get_schema().expect("Foxglove's message types have schemas")
 }
 
 /// The schema name (Zenoh encoding `application/protobuf;foxglove.PointCloud`, MCAP
@@ -121,15 +47,23 @@ pub const FIELDS: [&str; 9] = [
 /// Bytes per point.
 pub const POINT_STRIDE: usize = 8 * FIELDS.len();
 
-/// A simulation time as a protobuf timestamp.
+/// The scene-update schema name (MCAP schema name of the wall channel).
+pub const SCENE_UPDATE_SCHEMA: &str = "foxglove.SceneUpdate";
+
+/// A simulation time as a protobuf timestamp (clamped to `[0, 2^32)` s).
 pub fn timestamp(t: f64) -> Timestamp {
-    let t = if t.is_finite() { t.max(0.0) } else { 0.0 };
-    let seconds = t.floor();
-    let nanos = ((t - seconds) * 1e9).round().min(999_999_999.0);
-    Timestamp {
-        seconds: seconds as i64,
-        nanos: nanos as i32,
-    }
+    let ns = nanos(t);
+    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+/// A simulation time in whole nanoseconds (MCAP log times), clamped to `[0, 2^32)` s.
+pub fn nanos(t: f64) -> u64 {
+    let t = if t.is_finite() {
+        t.clamp(0.0, 4.294_967_295e9)
+    } else {
+        0.0
+    };
+    (t * 1e9).round() as u64
 }
 
 /// The point cloud of a frame.
@@ -152,13 +86,7 @@ pub fn point_cloud<const D: usize>(frame: &Frame<D>) -> PointCloud {
     PointCloud {
         timestamp: Some(timestamp(frame.time)),
         frame_id: "world".to_string(),
-        pose: Some(Pose {
-            position: Some(Vector3::default()),
-            orientation: Some(Quaternion {
-                w: 1.0,
-                ..Default::default()
-            }),
-        }),
+        pose: Some(identity()),
         point_stride: POINT_STRIDE as u32,
         fields: FIELDS
             .iter()
@@ -169,7 +97,86 @@ pub fn point_cloud<const D: usize>(frame: &Frame<D>) -> PointCloud {
                 r#type: NumericType::Float64 as i32,
             })
             .collect(),
-        data,
+        data: data.into(),
+    }
+}
+
+fn identity() -> Pose {
+    Pose {
+        position: Some(Vector3::default()),
+        orientation: Some(Quaternion {
+            w: 1.0,
+            ..Default::default()
+        }),
+    }
+}
+
+/// The wall's colour in the scene: grey.
+const WALL_COLOR: Color = Color {
+    r: 0.55,
+    g: 0.55,
+    b: 0.6,
+    a: 1.0,
+};
+
+/// The wall at time `t` as a scene update replacing entity `wall` (frame `world`): 2D
+/// contour lines as line strips (z = 0, 2 px wide), a 3D mesh as a triangle list.
+pub fn wall_scene_update(shape: &WallShape, t: f64) -> SceneUpdate {
+    let (mut lines, mut triangles) = (Vec::new(), Vec::new());
+    match shape {
+        WallShape::Lines(polylines) => {
+            for line in polylines {
+                lines.push(LinePrimitive {
+                    r#type: line_primitive::Type::LineStrip as i32,
+                    pose: Some(identity()),
+                    thickness: 2.0,
+                    scale_invariant: true,
+                    points: line
+                        .iter()
+                        .map(|p| Point3 {
+                            x: p[0],
+                            y: p[1],
+                            z: 0.0,
+                        })
+                        .collect(),
+                    color: Some(WALL_COLOR),
+                    ..Default::default()
+                });
+            }
+        }
+        WallShape::Mesh {
+            vertices,
+            triangles: tris,
+            ..
+        } => triangles.push(TriangleListPrimitive {
+            pose: Some(identity()),
+            points: vertices
+                .iter()
+                .map(|v| Point3 {
+                    x: f64::from(v[0]),
+                    y: f64::from(v[1]),
+                    z: f64::from(v[2]),
+                })
+                .collect(),
+            color: Some(Color {
+                a: 0.35,
+                ..WALL_COLOR
+            }),
+            indices: tris.iter().flatten().copied().collect(),
+            ..Default::default()
+        }),
+    }
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities: vec![SceneEntity {
+            timestamp: Some(timestamp(t)),
+            frame_id: "world".to_string(),
+            id: "wall".to_string(),
+            frame_locked: true,
+            lines,
+            triangles,
+            ..Default::default()
+        }],
     }
 }
 
@@ -237,13 +244,7 @@ mod tests {
         };
         let pc = decode_point_cloud(&encode_point_cloud(&frame)).unwrap();
         assert_eq!(pc.point_stride, 72);
-        assert_eq!(
-            pc.timestamp,
-            Some(Timestamp {
-                seconds: 1,
-                nanos: 250_000_000
-            })
-        );
+        assert_eq!(pc.timestamp, Some(Timestamp::new(1, 250_000_000)));
         let cols = columns(&pc).unwrap();
         let names: Vec<&str> = cols.iter().map(|(n, _)| n.as_str()).collect();
         assert_eq!(names, FIELDS);

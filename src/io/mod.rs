@@ -11,6 +11,9 @@ pub mod background;
 pub mod csv;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
+#[cfg(feature = "mcap")]
+pub mod mcap;
+pub mod stats;
 pub mod summary;
 #[cfg(feature = "wall-shape")]
 pub mod wall_shape;

@@ -9,7 +9,7 @@
 //! surface nets (the `fast-surface-nets` crate). Either is accurate to a fraction of `h`
 //! where the wall is smooth; corners sharper than `h` are rounded.
 
-use crate::geometry::{Aabb, ImplicitField, Vector};
+use crate::geometry::{Aabb, ImplicitField, ParamError, Vector, Wall};
 use fast_surface_nets::ndshape::{RuntimeShape, Shape};
 use fast_surface_nets::{surface_nets, SurfaceNetsBuffer};
 
@@ -38,6 +38,32 @@ impl WallShape {
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+}
+
+/// Draws a run's wall as its parameters change, in either dimension: a sink makes one in
+/// [`super::Sink::scene`] and calls [`WallDrawer::draw`] after wall updates.
+pub struct WallDrawer {
+    draw: Box<dyn FnMut(&[(String, f64)]) -> Result<WallShape, ParamError> + Send>,
+}
+
+impl WallDrawer {
+    /// A drawer of `wall` within `bounds`, sampled at spacing `h`.
+    pub fn new<const D: usize>(wall: &Wall<D>, bounds: Aabb<D>, h: f64) -> Self {
+        let mut wall = wall.clone();
+        Self {
+            draw: Box::new(move |params| {
+                for (name, v) in params {
+                    wall.set_param(name, *v)?;
+                }
+                Ok(wall_shape(&wall, &bounds, h))
+            }),
+        }
+    }
+
+    /// The wall with `params` (by name; the others as before).
+    pub fn draw(&mut self, params: &[(String, f64)]) -> Result<WallShape, ParamError> {
+        (self.draw)(params)
     }
 }
 

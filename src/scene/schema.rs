@@ -417,6 +417,10 @@ pub struct Output {
     /// non-zero flag wins).
     #[serde(default)]
     pub average_last: usize,
+    /// Write an MCAP log to this file (as `--mcap`; the flag wins), read by `imps run` and
+    /// `imps serve`. Relative to the working directory.
+    #[serde(default)]
+    pub mcap: Option<String>,
 }
 
 /// An axis-aligned box, `min` and `max` corners.

@@ -6,11 +6,12 @@
 
 use super::keys::KeySpace;
 use crate::io::foxglove::{encode_point_cloud, POINT_CLOUD_SCHEMA};
+use crate::io::stats::{frame_attachment, step_stats};
 use crate::io::summary::Summary;
 use crate::io::{Frame, Sink, SinkResult, StepView};
 use crate::mps::StepStats;
 use crate::wall_driver::{WallUpdate, WallUpdateStats};
-use serde_json::{json, Value};
+use serde_json::{json, Map, Value};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
 use zenoh::bytes::Encoding;
@@ -50,6 +51,20 @@ pub struct ZenohSink {
     last_step: Option<usize>,
 }
 
+/// The publishing counters a serving (or replaying) process adds to a step's stats.
+pub fn add_publishing(
+    m: &mut Map<String, Value>,
+    frame_publish_seconds: f64,
+    frames: usize,
+    rejected: usize,
+    lockstep: bool,
+) {
+    m.insert("frame_publish_seconds".into(), json!(frame_publish_seconds));
+    m.insert("frames".into(), json!(frames));
+    m.insert("rejected".into(), json!(rejected));
+    m.insert("lockstep".into(), json!(lockstep));
+}
+
 /// The Zenoh encoding of frames: `application/protobuf;foxglove.PointCloud`.
 pub fn frame_encoding() -> Encoding {
     Encoding::APPLICATION_PROTOBUF.with_schema(POINT_CLOUD_SCHEMA)
@@ -86,17 +101,8 @@ impl ZenohSink {
         })
     }
 
-    fn params_value(&self) -> Value {
-        let m: serde_json::Map<String, Value> = self
-            .params
-            .iter()
-            .map(|(k, v)| (k.clone(), json!(v)))
-            .collect();
-        Value::Object(m)
-    }
-
     fn attachment<const D: usize>(&self, frame: &Frame<D>) -> String {
-        json!({ "step": frame.step, "time": frame.time, "params": self.params_value() }).to_string()
+        frame_attachment(frame.step, frame.time, &self.params)
     }
 
     fn publish<const D: usize>(&mut self, frame: &Frame<D>) -> SinkResult {
@@ -110,29 +116,28 @@ impl ZenohSink {
         Ok(())
     }
 
-    /// The stats of the last step (`docs/zenoh.md`).
+    /// The stats of the last step (`docs/zenoh.md`): the step's record and the publishing
+    /// counters.
     fn stats_json(&self, rejected: usize, frames: usize) -> Value {
         let Some((st, particles, step_seconds, wall)) = &self.last else {
             return Value::Null;
         };
-        json!({
-            "step": st.step,
-            "time": st.time,
-            "dt": st.dt,
-            "particles": particles,
-            "ppe_iterations": st.ppe_iterations,
-            "ppe_residual": st.ppe_residual,
-            "ppe_converged": st.ppe_converged,
-            "max_speed": st.max_speed,
-            "params": self.params_value(),
-            "wall_updates": wall,
-            "last_update": self.last_update,
-            "step_seconds": step_seconds,
-            "frame_publish_seconds": self.last_frame_seconds,
-            "frames": frames,
-            "rejected": rejected,
-            "lockstep": self.lockstep,
-        })
+        let mut m = step_stats(
+            st,
+            *particles,
+            &self.params,
+            wall,
+            self.last_update.as_ref(),
+            *step_seconds,
+        );
+        add_publishing(
+            &mut m,
+            self.last_frame_seconds,
+            frames,
+            rejected,
+            self.lockstep,
+        );
+        Value::Object(m)
     }
 }
 
@@ -153,7 +158,7 @@ impl<const D: usize> Sink<D> for ZenohSink {
     fn step(&mut self, view: &StepView<D>) -> SinkResult {
         self.last = Some((
             *view.stats,
-            view.particles.len(),
+            view.particle_count,
             view.step_seconds,
             view.wall_updates.clone(),
         ));
