@@ -97,12 +97,25 @@ fn parse_set(s: &str) -> Result<(String, String), String> {
 /// The log files of `imps run` and `imps serve` (each written on a writer thread of its
 /// own: `imps::io::background`).
 #[derive(clap::Args, Debug, Default)]
-struct LogArgs {}
+struct LogArgs {
+    /// Write ParaView files into DIR: a `.vtu` per frame and the time index `<case>.pvd`
+    /// (`docs/logs.md`).
+    #[arg(long, value_name = "DIR")]
+    vtu: Option<PathBuf>,
+}
 
 impl LogArgs {
     /// The sinks of the logs asked for.
     fn sinks(&self, _scene: &Scene) -> Vec<Box<dyn AnyDimSink>> {
-        Vec::new()
+        let mut sinks: Vec<Box<dyn AnyDimSink>> = Vec::new();
+        if let Some(dir) = &self.vtu {
+            // `new::<2>` only picks which dimension's `Sink::name` names the writer thread:
+            // the sink writes both.
+            sinks.push(Box::new(imps::io::background::Background::new::<2>(
+                imps::io::vtu::VtuSink::new(dir.clone()),
+            )));
+        }
+        sinks
     }
 }
 

@@ -12,6 +12,7 @@ pub mod csv;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
 pub mod summary;
+pub mod vtu;
 
 use crate::boundary::CorrectionGrid;
 use crate::geometry::{Aabb, Params, Vector, Wall};
