@@ -3,7 +3,8 @@
 //! the last file holds the final state bit for bit as `final.csv` has it; read here by a
 //! small parser of the format and by `tools/check_vtu.py` (meshio, a reader this project
 //! did not write) in 2D and 3D; a failed run leaves a valid time series ending with its
-//! last state; a directory that cannot be made fails the run with its path.
+//! last state; a directory that cannot be made fails the run with its path; `imps serve`
+//! takes the flag too.
 
 use imps::scene::Scene;
 use std::path::{Path, PathBuf};
@@ -450,4 +451,37 @@ fn an_unwritable_directory_fails_the_run_with_its_path() {
         err.contains("cannot create directory") && err.contains(target.to_str().unwrap()),
         "{err}"
     );
+}
+
+/// `imps serve --vtu DIR` (free-running on loopback, no client) writes the same files at
+/// its `--interval`, and the final state.
+#[test]
+fn serve_writes_the_time_series_too() {
+    let dir = tmp("serve");
+    let o = imps(&[
+        "serve",
+        "cases/hydrostatic_circle_tight.toml",
+        "--set",
+        "wall.model=flat",
+        "--name",
+        "vtu_test",
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--steps",
+        "12",
+        "--interval",
+        "5",
+        "--vtu",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let entries = pvd_entries(&dir.join("hydrostatic_circle_tight.pvd"));
+    let files: Vec<&str> = entries.iter().map(|(_, f)| f.as_str()).collect();
+    assert_eq!(
+        files,
+        [5, 10, 12].map(|s| format!("hydrostatic_circle_tight_{s:06}.vtu"))
+    );
+    let n = Vtu::read(&dir.join(files[2])).f64s("pressure", 1).len();
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(n as u64, summary["run"]["particles"].as_u64().unwrap());
 }

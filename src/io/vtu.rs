@@ -20,10 +20,11 @@
 //! candidates, and it writes no `.pvd`. The arrays are `format="binary"`: each is the
 //! base64 encoding of a `UInt64` byte count followed by the little-endian values
 //! (`header_type="UInt64"`, header and data encoded as one stream, as VTK writes
-//! uncompressed inline data), so every `f64` is kept bit for bit at 4/3 of its size,
-//! against about 20 characters as `format="ascii"` at full precision (about 230 KB a
-//! frame of 2420 particles against 500 KB). The base64 encoder is the few lines below
-//! rather than a dependency.
+//! uncompressed inline data), so every `f64` is kept bit for bit at 4/3 of its 8 bytes
+//! (11 characters), where `format="ascii"` at full precision takes up to 24 and must be
+//! parsed back: 279 KB a frame of the paper's case (2420 particles, 115 bytes a
+//! particle) against 350 KB. The base64 encoder is the few lines below rather than a
+//! dependency.
 
 use super::summary::Summary;
 use super::{Frame, RunInfo, Sink, SinkResult};
