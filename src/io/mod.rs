@@ -1,5 +1,5 @@
-//! Output sinks. Every output (CSV, summary, the time average, the Zenoh frames, and later
-//! MCAP, Rerun, VTU) implements [`Sink`] and is fed by the one stepping core,
+//! Output sinks. Every output (CSV, summary, the time average, the Zenoh frames, the
+//! ParaView files of [`vtu`], and later MCAP, Rerun) implements [`Sink`] and is fed by the one stepping core,
 //! [`crate::runner::Runner`]: [`Sink::begin`] once with the run's facts, [`Sink::step`]
 //! after every step with its statistics (each sink picks its own cadence),
 //! [`Sink::frame`] every output interval, [`Sink::wall_update`] at every wall change, and
