@@ -13,6 +13,8 @@ pub mod csv;
 pub mod foxglove;
 pub mod summary;
 pub mod vtu;
+#[cfg(feature = "wall-shape")]
+pub mod wall_shape;
 
 use crate::boundary::CorrectionGrid;
 use crate::geometry::{Aabb, Params, Vector, Wall};
