@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use imps::io::background::Background;
 use imps::io::mcap::McapSink;
 use imps::io::summary::Summary;
+use imps::io::vtu::VtuSink;
 use imps::io::{AnyDimSink, Frame, RunInfo, Sink, SinkResult, StepView};
 use imps::run::{run_case, RunError, RunOptions};
 use imps::scene::Scene;
@@ -104,6 +105,10 @@ struct LogArgs {
     /// file and the run's facts; see docs/logs.md).
     #[arg(long, value_name = "FILE")]
     mcap: Option<PathBuf>,
+    /// Write ParaView files into DIR: a `.vtu` per frame and the time index `<case>.pvd`
+    /// (`docs/logs.md`).
+    #[arg(long, value_name = "DIR")]
+    vtu: Option<PathBuf>,
 }
 
 /// Steps between frames of `imps run` when it writes a log and neither `--interval` nor
@@ -119,7 +124,7 @@ impl LogArgs {
 
     /// Whether any log is asked for.
     fn any(&self, scene: &Scene) -> bool {
-        self.mcap_path(scene).is_some()
+        self.mcap_path(scene).is_some() || self.vtu.is_some()
     }
 
     /// The sinks of the logs asked for, topics under `imps/<name>/` (default: the case
@@ -129,6 +134,9 @@ impl LogArgs {
         if let Some(path) = &self.mcap_path(scene) {
             let sink = McapSink::create(path, name.map(str::to_string))?;
             sinks.push(Box::new(Background::new(sink)));
+        }
+        if let Some(dir) = &self.vtu {
+            sinks.push(Box::new(Background::new(VtuSink::new(dir.clone()))));
         }
         Ok(sinks)
     }
