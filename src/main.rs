@@ -142,6 +142,14 @@ impl LogArgs {
     }
 }
 
+/// `--speed X`: a positive, finite factor.
+fn parse_speed(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x > 0.0 && x.is_finite() => Ok(x),
+        _ => Err(format!("`{s}` is not a positive number")),
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a case file.
@@ -244,6 +252,32 @@ enum Command {
         set: Vec<(String, String)>,
         #[command(flatten)]
         logs: LogArgs,
+    },
+    /// Replay an MCAP log of `imps run` or `imps serve` on the key space of `imps serve`
+    /// (same frames, attachments and stats): at the recorded pace, faster or slower, as fast
+    /// as possible, or in lock-step (see docs/logs.md).
+    Replay {
+        /// The MCAP log (`--mcap` of `imps run` / `imps serve`).
+        log: PathBuf,
+        /// The name in the key space `imps/NAME/...` (default: the recorded one).
+        #[arg(long)]
+        name: Option<String>,
+        /// Replay at X times the recorded pace (default 1).
+        #[arg(long, value_name = "X", value_parser = parse_speed, conflicts_with_all = ["as_fast_as_possible", "lockstep"])]
+        speed: Option<f64>,
+        /// Publish every frame as soon as the previous one is out.
+        #[arg(long, conflicts_with = "lockstep")]
+        as_fast_as_possible: bool,
+        /// Advance only on step requests (`imps/NAME/step`).
+        #[arg(long)]
+        lockstep: bool,
+        /// Listen on this Zenoh endpoint (repeatable; default `tcp/127.0.0.1:7447` when
+        /// neither --listen nor --connect is given).
+        #[arg(long, value_name = "ENDPOINT")]
+        listen: Vec<String>,
+        /// Connect to this Zenoh endpoint (repeatable).
+        #[arg(long, value_name = "ENDPOINT")]
+        connect: Vec<String>,
     },
     /// Validate a case file without running it.
     Check {
@@ -497,6 +531,55 @@ fn main() -> ExitCode {
                 Err(imps::serve::ServeError::Run(e)) => failure(&e),
                 other => print_json(other),
             }
+        }
+        Command::Replay {
+            log,
+            name,
+            speed,
+            as_fast_as_possible,
+            lockstep,
+            listen,
+            connect,
+        } => {
+            let rec = match imps::replay::Recording::read(&log) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            use imps::replay::zenoh::{replay, Pace, ReplayOptions};
+            let pace = if lockstep {
+                Pace::Lockstep
+            } else if as_fast_as_possible {
+                Pace::AsFastAsPossible
+            } else {
+                Pace::Recorded(speed.unwrap_or(1.0))
+            };
+            let opts = ReplayOptions {
+                name,
+                session: imps::serve::SessionOptions { listen, connect },
+                pace,
+                source: log.display().to_string(),
+            };
+            print_json(replay(&rec, &opts, |r| {
+                eprintln!(
+                    "imps replay: ready: {} on {} ({} frames of {} particles, {})",
+                    r.prefix,
+                    if r.listen.is_empty() {
+                        format!("connect {}", r.connect.join(", "))
+                    } else {
+                        r.listen.join(", ")
+                    },
+                    rec.frames.len(),
+                    r.particles,
+                    match pace {
+                        Pace::Lockstep => "lock-step".to_string(),
+                        Pace::AsFastAsPossible => "as fast as possible".to_string(),
+                        Pace::Recorded(x) => format!("{x}x the recorded pace"),
+                    }
+                );
+            }))
         }
         Command::Check { case, set } => {
             let scene = match load(&case, &set) {

@@ -45,10 +45,24 @@ impl Server {
     }
 
     fn start_case(case: &str, name: &str, extra: &[&str]) -> Server {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-        let mut args = vec!["serve", case, "--name", name, "--listen", &endpoint];
+        let mut args = vec!["serve", case, "--name", name];
         args.extend_from_slice(&FAST);
         args.extend_from_slice(extra);
+        Server::spawn(&args, name)
+    }
+
+    /// `imps replay LOG --name NAME EXTRA...`.
+    fn replay(log: &std::path::Path, name: &str, extra: &[&str]) -> Server {
+        let mut args = vec!["replay", log.to_str().unwrap(), "--name", name];
+        args.extend_from_slice(extra);
+        Server::spawn(&args, name)
+    }
+
+    /// Run `imps ARGS --listen <a free port>` until its ready line.
+    fn spawn(args: &[&str], name: &str) -> Server {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let mut args = args.to_vec();
+        args.extend(["--listen", endpoint.as_str()]);
         let mut child = Command::new(env!("CARGO_BIN_EXE_imps"))
             .args(&args)
             .stdout(Stdio::piped())
@@ -383,16 +397,9 @@ fn bad_input_is_rejected_and_the_run_continues() {
     s.close().wait().unwrap();
 }
 
-/// The Python interpreter of the example controller: `IMPS_PYTHON` (set by `tools/test.sh`
-/// to its virtual environment's), else `python3` from `PATH`.
-fn python() -> std::ffi::OsString {
-    std::env::var_os("IMPS_PYTHON").unwrap_or_else(|| "python3".into())
-}
-
-/// The example controller (Python, `eclipse-zenoh` and Foxglove's published schemas)
-/// against the server: the wire format read by code this project did not write.
-#[test]
-fn python_controller_drives_the_server() {
+/// Whether the Python clients are installed (CI: they must be; elsewhere the test is
+/// skipped with a note).
+fn python_has_clients() -> bool {
     let ok = Command::new(python())
         .args(["-c", "import zenoh, foxglove_schemas_protobuf"])
         .status()
@@ -407,6 +414,21 @@ fn python_controller_drives_the_server() {
             "skipped: {:?} lacks eclipse-zenoh / foxglove-schemas-protobuf (run tools/test.sh)",
             python()
         );
+    }
+    ok
+}
+
+/// The Python interpreter of the example controller: `IMPS_PYTHON` (set by `tools/test.sh`
+/// to its virtual environment's), else `python3` from `PATH`.
+fn python() -> std::ffi::OsString {
+    std::env::var_os("IMPS_PYTHON").unwrap_or_else(|| "python3".into())
+}
+
+/// The example controller (Python, `eclipse-zenoh` and Foxglove's published schemas)
+/// against the server: the wire format read by code this project did not write.
+#[test]
+fn python_controller_drives_the_server() {
+    if !python_has_clients() {
         return;
     }
     // The piston tank without its schedule: the controller moves the piston (a wall
@@ -461,4 +483,222 @@ fn python_controller_drives_the_server() {
     // Every put shows within a frame or two: about one put per two frames.
     assert!(summary["reflected"].as_u64().unwrap() >= 8, "{summary}");
     assert!(summary["latency_ms_max"].as_f64().unwrap() > 0.0);
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("imps-serve-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// `n` lock-step requests of `steps` steps; the frames that followed, as (bytes,
+/// attachment), and the step replies.
+fn step_through(
+    s: &Session,
+    name: &str,
+    n: usize,
+    steps: usize,
+) -> (Vec<(Vec<u8>, String)>, Vec<Value>) {
+    let (_frames, frames) = subscribe(s, format!("imps/{name}/frame"));
+    let mut replies = Vec::new();
+    for _ in 0..n {
+        replies.push(query(s, format!("imps/{name}/step"), &steps.to_string()).unwrap());
+    }
+    let got = (0..n)
+        .map(|_| {
+            let f = recv(&frames);
+            let att = String::from_utf8(f.attachment().unwrap().to_bytes().into_owned()).unwrap();
+            (f.payload().to_bytes().into_owned(), att)
+        })
+        .collect();
+    (got, replies)
+}
+
+/// A log of `imps serve --mcap` replayed in lock-step publishes every frame with the same
+/// bytes and attachment as the live run did, the same stats, and answers a parameter put on
+/// the error key (a recording cannot change).
+#[test]
+fn replay_republishes_every_frame_as_recorded() {
+    let dir = tmp("replay");
+    let log = dir.join("live.mcap");
+    let srv = Server::start(
+        "live",
+        &[
+            "--lockstep",
+            "--interval",
+            "10",
+            "--steps",
+            "40",
+            "--mcap",
+            log.to_str().unwrap(),
+        ],
+    );
+    let s = srv.client();
+    let (live, live_replies) = step_through(&s, "live", 4, 10);
+    s.close().wait().unwrap();
+    srv.wait();
+
+    let rep = Server::replay(&log, "again", &["--lockstep"]);
+    let s = rep.client();
+    let (_errors, errors) = subscribe(&s, "imps/again/error".into());
+    let q = query(&s, "imps/again/params".into(), "").unwrap();
+    assert_eq!(q["radius"]["value"], 0.15);
+    assert_eq!(q["radius"]["min"], 0.05);
+    put(&s, "imps/again/param/radius".into(), "0.152");
+    assert!(error_reason(&errors).contains("cannot change"));
+    let (mut again, mut replies) = step_through(&s, "again", 3, 10);
+    // The recording ends at step 40: 10 steps are left.
+    let e = query(&s, "imps/again/step".into(), "11").unwrap_err();
+    assert!(
+        e["reason"]
+            .as_str()
+            .unwrap()
+            .contains("end of the recording"),
+        "{e}"
+    );
+    let (last, last_reply) = step_through(&s, "again", 1, 10);
+    again.extend(last);
+    replies.extend(last_reply);
+    assert_eq!(again.len(), live.len());
+    for (k, (a, b)) in live.iter().zip(&again).enumerate() {
+        assert!(
+            a.0 == b.0,
+            "frame {k}: the replayed bytes differ from the live ones"
+        );
+        assert_eq!(a.1, b.1, "frame {k}: attachment");
+    }
+    for (a, b) in live_replies.iter().zip(&replies) {
+        assert_eq!(a["step"], b["step"]);
+        for key in [
+            "time",
+            "ppe_iterations",
+            "ppe_residual",
+            "max_speed",
+            "params",
+        ] {
+            assert_eq!(a["stats"][key], b["stats"][key], "stats `{key}`");
+        }
+    }
+    s.close().wait().unwrap();
+    let summary = rep.wait();
+    assert_eq!(summary["frames"], 4);
+    assert_eq!(summary["last_step"], 40);
+}
+
+/// Free-running replays: as fast as possible every frame goes out; at the recorded pace
+/// scaled by `--speed` the replay takes at least the recorded time over the factor.
+#[test]
+fn replay_keeps_the_recorded_pace() {
+    let dir = tmp("pace");
+    let log = dir.join("run.mcap");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_imps"))
+        .args([
+            "run",
+            CASE,
+            "--steps",
+            "60",
+            "--interval",
+            "5",
+            "-q",
+            "--mcap",
+        ])
+        .arg(&log)
+        .args(FAST)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rec = imps::replay::Recording::read(&log).unwrap();
+    assert_eq!(rec.frames.len(), 12);
+    let span = (rec.frames[11].publish_time - rec.frames[0].publish_time) as f64 * 1e-9;
+    let fast = Server::replay(&log, "fast", &["--as-fast-as-possible"]).wait();
+    assert_eq!(fast["frames"], 12);
+    eprintln!(
+        "as fast as possible: {:.0} frames/s",
+        fast["frames_per_second"]
+    );
+    let slow = Server::replay(&log, "slow", &["--speed", "0.5"]).wait();
+    assert_eq!(slow["frames"], 12);
+    let took = slow["seconds"].as_f64().unwrap();
+    assert!(
+        took >= 2.0 * span * 0.99,
+        "{took} s for a recording of {span} s at half speed"
+    );
+}
+
+/// The example controller, written for `imps serve`, works against `imps replay`
+/// unchanged: it reads the parameters and decodes the frames, and its puts are answered on
+/// the error key (so none is reflected: exit status 1).
+#[test]
+fn python_controller_reads_a_replay() {
+    if !python_has_clients() {
+        return;
+    }
+    let dir = tmp("pyreplay");
+    let log = dir.join("piston.mcap");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_imps"))
+        .args([
+            "run",
+            "cases/piston_tank.toml",
+            "--steps",
+            "300",
+            "--interval",
+            "5",
+            "-q",
+        ])
+        .args([
+            "--set",
+            "wall.model=flat",
+            "--set",
+            "start.settle_steps=0",
+            "--mcap",
+        ])
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let particles = &imps::replay::Recording::read(&log).unwrap().facts["particles"];
+    let rep = Server::replay(&log, "pyr", &["--speed", "0.05"]);
+    let o = Command::new(python())
+        .args([
+            "tools/zenoh_controller.py",
+            "--connect",
+            &rep.endpoint,
+            "--name",
+            "pyr",
+        ])
+        .args(["--param", "piston", "--frames", "8", "--timeout", "30"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{out}{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "no put can be reflected by a replay"
+    );
+    let frames: Vec<&str> = out.lines().filter(|l| l.starts_with("frame ")).collect();
+    assert_eq!(frames.len(), 8);
+    let count = format!("particles={particles}");
+    assert!(frames
+        .iter()
+        .all(|l| l.contains(&count) && l.contains("foxglove.PointCloud")));
+    assert!(out
+        .lines()
+        .any(|l| l.starts_with("error key: ") && l.contains("cannot change")));
+    let summary: Value = serde_json::from_str(
+        out.lines()
+            .find_map(|l| l.strip_prefix("summary: "))
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(summary["reflected"], 0);
 }

@@ -235,20 +235,7 @@ impl Server<'_> {
         if !self.lockstep {
             return Err("the process is free-running: step requests need `--lockstep`".into());
         }
-        let s = std::str::from_utf8(payload)
-            .map_err(|_| "payload is not UTF-8 text (expected a step count, e.g. 10)")?
-            .trim();
-        let n = if s.is_empty() {
-            1
-        } else {
-            s.parse::<usize>()
-                .map_err(|_| format!("payload `{s}` is not a positive whole number of steps"))?
-        };
-        if n == 0 || n > MAX_STEPS_PER_REQUEST {
-            return Err(format!(
-                "step count {n} is outside [1, {MAX_STEPS_PER_REQUEST}]"
-            ));
-        }
+        let n = parse_step_count(payload)?;
         if let Some(left) = self.steps_left() {
             let free = left.saturating_sub(self.steps_queued());
             if n > free {
@@ -325,6 +312,26 @@ impl Server<'_> {
             }
         }
     }
+}
+
+/// A step request's payload: a whole number in `[1, MAX_STEPS_PER_REQUEST]` as text
+/// (empty: 1).
+pub fn parse_step_count(payload: &[u8]) -> Result<usize, String> {
+    let s = std::str::from_utf8(payload)
+        .map_err(|_| "payload is not UTF-8 text (expected a step count, e.g. 10)")?
+        .trim();
+    let n = if s.is_empty() {
+        1
+    } else {
+        s.parse::<usize>()
+            .map_err(|_| format!("payload `{s}` is not a positive whole number of steps"))?
+    };
+    if n == 0 || n > MAX_STEPS_PER_REQUEST {
+        return Err(format!(
+            "step count {n} is outside [1, {MAX_STEPS_PER_REQUEST}]"
+        ));
+    }
+    Ok(n)
 }
 
 /// A number as text (e.g. `0.41`).
