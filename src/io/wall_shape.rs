@@ -44,8 +44,10 @@ impl WallShape {
 /// Draws a run's wall as its parameters change, in either dimension: a sink makes one in
 /// [`super::Sink::scene`] and calls [`WallDrawer::draw`] after wall updates.
 pub struct WallDrawer {
-    draw: Box<dyn FnMut(&[(String, f64)]) -> Result<WallShape, ParamError> + Send>,
+    draw: Box<DrawFn>,
 }
+
+type DrawFn = dyn FnMut(&[(String, f64)]) -> Result<WallShape, ParamError> + Send;
 
 impl WallDrawer {
     /// A drawer of `wall` within `bounds`, sampled at spacing `h`.
