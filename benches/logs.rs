@@ -1,4 +1,5 @@
-//! The cost of the ParaView output (`--vtu DIR`, `src/io/vtu.rs`) on the paper's case,
+//! The cost of the logs (`docs/logs.md`): the ParaView files (`--vtu DIR`,
+//! `src/io/vtu.rs`) and the MCAP log (`--mcap FILE`, `src/io/mcap.rs`), on the paper's case,
 //! `cases/hydrostatic_circle.toml` (2420 particles), after 100 steps:
 //!
 //! - `vtu/encode`: one frame's `.vtu` bytes, in memory;
@@ -7,16 +8,19 @@
 //! - `vtu/frame_handoff`: one frame through a `Background` writer whose sink does nothing:
 //!   what a frame costs the stepping thread behind the writer thread (the copy of the
 //!   particles and the queue);
-//! - `vtu_run/{none,direct,background}`: 20 steps with a frame after every step, from the
-//!   same saved state, without the sink, with `VtuSink` on the stepping thread and behind
-//!   `Background` (as `--vtu` runs it); the differences per frame, against the step time,
-//!   are the logging cost (`docs/logs.md`, "ParaView files").
+//! - `mcap/encode`: one frame's `foxglove.PointCloud` bytes;
+//! - `log_run/{none,vtu_direct,vtu_background,mcap_direct,mcap_background}`: 20 steps with a
+//!   frame after every step, from the same saved state, without a log, with the sink on the
+//!   stepping thread and behind `Background` (as `--vtu` / `--mcap` run it); the
+//!   differences per frame, against the step time, are the logging cost.
 //!
-//! `cargo bench --bench vtu` (criterion medians).
+//! `cargo bench --bench logs` (criterion medians).
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use imps::io::background::Background;
 use imps::io::summary::Summary;
+use imps::io::foxglove::encode_point_cloud;
+use imps::io::mcap::McapSink;
 use imps::io::vtu::{vtu_bytes, VtuSink};
 use imps::io::{Frame, Sink, SinkResult};
 use imps::runner::Runner;
@@ -83,11 +87,25 @@ fn bench_vtu(c: &mut Criterion) {
     group.bench_function("frame_handoff", |b| b.iter(|| bg.frame(&frame).unwrap()));
     bg.finish(&frame, &Summary::default()).unwrap();
     group.finish();
+    let mut group = c.benchmark_group("mcap");
+    group.bench_function("encode", |b| b.iter(|| encode_point_cloud(&frame)));
+    group.finish();
 
-    let mut group = c.benchmark_group("vtu_run");
+    let mut group = c.benchmark_group("log_run");
     group.sample_size(10);
-    for kind in ["none", "direct", "background"] {
+    let kinds = [
+        "none",
+        "vtu_direct",
+        "vtu_background",
+        "mcap_direct",
+        "mcap_background",
+    ];
+    for kind in kinds {
         let dir = out_dir(kind);
+        let log = || {
+            std::fs::create_dir_all(&dir).unwrap();
+            McapSink::create(&dir.join("run.mcap"), None).unwrap()
+        };
         group.bench_function(kind, |b| {
             b.iter_custom(|iters| {
                 let mut total = Duration::ZERO;
@@ -95,10 +113,12 @@ fn bench_vtu(c: &mut Criterion) {
                     let mut r = Runner::<2>::restore(&scene, state.clone()).unwrap();
                     r.set_interval(1);
                     match kind {
-                        "direct" => r.add_sink(Box::new(VtuSink::new(dir.clone()))),
-                        "background" => {
+                        "vtu_direct" => r.add_sink(Box::new(VtuSink::new(dir.clone()))),
+                        "vtu_background" => {
                             r.add_sink(Box::new(Background::new(VtuSink::new(dir.clone()))))
                         }
+                        "mcap_direct" => r.add_sink(Box::new(log())),
+                        "mcap_background" => r.add_sink(Box::new(Background::new(log()))),
                         _ => {}
                     }
                     let t = Instant::now();
