@@ -18,9 +18,9 @@
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use imps::io::background::Background;
-use imps::io::summary::Summary;
 use imps::io::foxglove::encode_point_cloud;
 use imps::io::mcap::McapSink;
+use imps::io::summary::Summary;
 use imps::io::vtu::{vtu_bytes, VtuSink};
 use imps::io::{Frame, Sink, SinkResult};
 use imps::runner::Runner;

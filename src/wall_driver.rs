@@ -20,7 +20,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// Counters of wall updates (reported in `summary.json` and, later, the Zenoh stats).
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct WallUpdateStats {
     /// Steps at which at least one parameter changed.
     pub updates: usize,
@@ -39,7 +40,8 @@ pub struct WallUpdateStats {
 }
 
 /// What one update did.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct WallUpdate {
     pub step: usize,
     pub time: f64,

@@ -339,3 +339,72 @@ fn an_unwritable_log_is_a_clear_error() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("/nonexistent-dir/x.mcap"), "{err}");
 }
+
+/// A log fed back through the MCAP sink (`imps::replay::feed`, what `imps replay --rrd`
+/// converts with) gives the same frames, attachments, stats and wall updates.
+#[test]
+fn a_log_fed_to_a_sink_gives_the_same_messages() {
+    use imps::replay::{feed::feed, Recording};
+    let dir = tmp("feed");
+    let case = std::fs::read_to_string("cases/piston_tank.toml").unwrap();
+    let ramp = "to = 0.08\nstart = 0.6\nend = 2.6";
+    let case_path = dir.join("piston_tank.toml");
+    std::fs::write(
+        &case_path,
+        case.replace(ramp, "to = 0.003\nstart = 0.0\nend = 0.0375"),
+    )
+    .unwrap();
+    let a = dir.join("a.mcap");
+    ok(&imps(&[
+        "run",
+        case_path.to_str().unwrap(),
+        "--steps",
+        "25",
+        "--interval",
+        "10",
+        "--set",
+        "start.settle_steps=0",
+        "--set",
+        "wall.model=flat",
+        "--mcap",
+        a.to_str().unwrap(),
+        "-q",
+    ]));
+    let rec = Recording::read(&a).unwrap();
+    let b = dir.join("b.mcap");
+    let mut sink = imps::io::mcap::McapSink::create(&b, None).unwrap();
+    feed::<2>(&rec, &mut sink).unwrap();
+    let again = Recording::read(&b).unwrap();
+    assert_eq!(rec.frames.len(), 3, "steps 10, 20 and the final 25");
+    assert_eq!(again.frames.len(), rec.frames.len());
+    for (x, y) in rec.frames.iter().zip(&again.frames) {
+        assert!(x.data == y.data, "frame {}: bytes differ", x.step);
+        assert_eq!(x.attachment, y.attachment);
+        assert_eq!(x.log_time, y.log_time);
+    }
+    assert_eq!(again.stats.len(), 25);
+    for (step, s) in &rec.stats {
+        let (u, v): (serde_json::Value, serde_json::Value) = (
+            serde_json::from_str(&s.text).unwrap(),
+            serde_json::from_str(&again.stats[step].text).unwrap(),
+        );
+        for key in [
+            "time",
+            "ppe_iterations",
+            "max_speed",
+            "params",
+            "wall_updates",
+        ] {
+            assert_eq!(u[key], v[key], "step {step}: `{key}`");
+        }
+    }
+    let texts = |r: &Recording| {
+        r.wall_updates
+            .iter()
+            .map(|w| w.text.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(texts(&rec), texts(&again));
+    assert_eq!(again.walls.len(), rec.walls.len());
+    assert_eq!(again.case_text, rec.case_text);
+}

@@ -45,6 +45,17 @@ pub struct Recording {
     /// The run's error message (`{"key", "payload", "reason"}`), if it failed.
     pub error: Option<String>,
     pub summary: Option<String>,
+    /// The frames, step stats and wall updates in the order they were written.
+    pub order: Vec<Event>,
+}
+
+/// A recorded message, by its index in [`Recording`]'s lists.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Event {
+    Frame(usize),
+    /// The stats of this step.
+    Stats(usize),
+    WallUpdate(usize),
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -133,7 +144,10 @@ impl Recording {
                 text: String::from_utf8_lossy(&m.data).into_owned(),
             };
             match suffix {
-                "frame" => frames.push((m.log_time, m.publish_time, m.data.into_owned())),
+                "frame" => {
+                    rec.order.push(Event::Frame(frames.len()));
+                    frames.push((m.log_time, m.publish_time, m.data.into_owned()))
+                }
                 "frame_attachment" => attachments.push(json().text),
                 "stats" => {
                     let j = json();
@@ -142,8 +156,12 @@ impl Recording {
                         .and_then(|v| v["step"].as_u64())
                         .ok_or_else(|| Parse::NotImps("a stats message without a step".into()))?;
                     rec.stats.insert(step as usize, j);
+                    rec.order.push(Event::Stats(step as usize));
                 }
-                "wall_update" => rec.wall_updates.push(json()),
+                "wall_update" => {
+                    rec.order.push(Event::WallUpdate(rec.wall_updates.len()));
+                    rec.wall_updates.push(json())
+                }
                 "wall" => rec.walls.push((m.log_time, m.data.into_owned())),
                 "error" => rec.error = Some(json().text),
                 "summary" => rec.summary = Some(json().text),
