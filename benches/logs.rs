@@ -89,6 +89,29 @@ fn bench_vtu(c: &mut Criterion) {
     group.finish();
     let mut group = c.benchmark_group("mcap");
     group.bench_function("encode", |b| b.iter(|| encode_point_cloud(&frame)));
+    // A frame and a step's stats through the sink on the calling thread: encoding, the
+    // chunk's zstd compression (amortised) and the write.
+    let dir = out_dir("mcap_direct");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut log = McapSink::create(&dir.join("frames.mcap"), None).unwrap();
+    Sink::<2>::begin(&mut log, &info).unwrap();
+    group.bench_function("frame_direct", |b| b.iter(|| log.frame(&frame).unwrap()));
+    let st = imps::mps::StepStats::default();
+    let wall = Default::default();
+    let view = imps::io::StepView {
+        stats: &st,
+        particles: sim.particles(),
+        particle_count: sim.particles().len(),
+        params: sim.wall().params(),
+        step_seconds: 0.0,
+        wall_updates: &wall,
+    };
+    group.bench_function("step_direct", |b| b.iter(|| log.step(&view).unwrap()));
+    let mut bg = Background::new(Discard);
+    bg.begin(&info).unwrap();
+    group.bench_function("step_handoff", |b| b.iter(|| bg.step(&view).unwrap()));
+    bg.finish(&frame, &Summary::default()).unwrap();
+    log.finish(&frame, &Summary::default()).unwrap();
     group.finish();
 
     let mut group = c.benchmark_group("log_run");
