@@ -29,7 +29,7 @@ fn run<const D: usize>(
     match how {
         "none" => {}
         "direct" => runner.add_sink(Box::new(RerunSink::new(rrd, scene)?)),
-        _ => runner.add_sink(Box::new(Background::new::<D>(RerunSink::new(rrd, scene)?))),
+        _ => runner.add_sink(Box::new(Background::new(RerunSink::new(rrd, scene)?))),
     }
     runner.run_steps(steps)?;
     let s = runner.finish()?.summary;

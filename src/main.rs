@@ -1,7 +1,10 @@
 //! The `imps` command line: a thin `clap` front end over the library.
 
 use clap::{Parser, Subcommand};
+use imps::io::background::Background;
+use imps::io::mcap::McapSink;
 use imps::io::summary::Summary;
+use imps::io::vtu::VtuSink;
 use imps::io::{AnyDimSink, Frame, RunInfo, Sink, SinkResult, StepView};
 use imps::run::{run_case, RunError, RunOptions};
 use imps::scene::Scene;
@@ -98,29 +101,59 @@ fn parse_set(s: &str) -> Result<(String, String), String> {
 /// own: `imps::io::background`).
 #[derive(clap::Args, Debug, Default)]
 struct LogArgs {
-    /// Write a Rerun recording (`.rrd`, open with `rerun FILE`; docs/logs.md).
+    /// Write an MCAP log (Foxglove point clouds, the wall, stats, wall changes, the case
+    /// file and the run's facts; see docs/logs.md).
+    #[arg(long, value_name = "FILE")]
+    mcap: Option<PathBuf>,
+    /// Write ParaView files into DIR: a `.vtu` per frame and the time index `<case>.pvd`
+    /// (`docs/logs.md`).
+    #[arg(long, value_name = "DIR")]
+    vtu: Option<PathBuf>,
+    /// Write a Rerun recording (open it with `rerun FILE`; docs/logs.md).
     #[arg(long, value_name = "FILE")]
     rrd: Option<PathBuf>,
 }
 
-/// Frames of a log when the case gives no `output.interval` (as `imps serve`).
+/// Steps between frames of `imps run` when it writes a log and neither `--interval` nor
+/// the case's `output.interval` gives one (as `imps serve`).
 const LOG_INTERVAL: usize = 10;
 
 impl LogArgs {
-    /// Whether any log is asked for.
-    fn any(&self) -> bool {
-        self.rrd.is_some()
+    /// The MCAP log's path: the flag, else the case's `output.mcap`.
+    fn mcap_path(&self, scene: &Scene) -> Option<PathBuf> {
+        let case = scene.case.output.mcap.as_ref().map(PathBuf::from);
+        self.mcap.clone().or(case)
     }
 
-    /// The sinks of the logs asked for (each file is created here, so a path that cannot
-    /// be written fails before the run).
-    fn sinks(&self, scene: &Scene) -> Result<Vec<Box<dyn AnyDimSink>>, String> {
+    /// Whether any log is asked for.
+    fn any(&self, scene: &Scene) -> bool {
+        self.mcap_path(scene).is_some() || self.vtu.is_some() || self.rrd.is_some()
+    }
+
+    /// The sinks of the logs asked for, topics under `imps/<name>/` (default: the case
+    /// name); an error names the file that cannot be created.
+    fn sinks(&self, scene: &Scene, name: Option<&str>) -> Result<Vec<Box<dyn AnyDimSink>>, String> {
         let mut sinks: Vec<Box<dyn AnyDimSink>> = Vec::new();
+        if let Some(path) = &self.mcap_path(scene) {
+            let sink = McapSink::create(path, name.map(str::to_string))?;
+            sinks.push(Box::new(Background::new(sink)));
+        }
+        if let Some(dir) = &self.vtu {
+            sinks.push(Box::new(Background::new(VtuSink::new(dir.clone()))));
+        }
         if let Some(path) = &self.rrd {
             let rrd = imps::io::rerun::RerunSink::new(path, scene).map_err(|e| e.to_string())?;
-            sinks.push(Box::new(imps::io::background::Background::new::<2>(rrd)));
+            sinks.push(Box::new(Background::new(rrd)));
         }
         Ok(sinks)
+    }
+}
+
+/// `--speed X`: a positive, finite factor.
+fn parse_speed(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x > 0.0 && x.is_finite() => Ok(x),
+        _ => Err(format!("`{s}` is not a positive number")),
     }
 }
 
@@ -145,6 +178,10 @@ enum Command {
         /// No progress bar and no start banner.
         #[arg(long, short)]
         quiet: bool,
+        /// Steps between frames of the logs (default: the case's `output.interval`, else
+        /// 10 when a log is written; without a log only the final state is written).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        interval: Option<u64>,
         #[command(flatten)]
         logs: LogArgs,
     },
@@ -223,6 +260,32 @@ enum Command {
         #[command(flatten)]
         logs: LogArgs,
     },
+    /// Replay an MCAP log of `imps run` or `imps serve` on the key space of `imps serve`
+    /// (same frames, attachments and stats): at the recorded pace, faster or slower, as fast
+    /// as possible, or in lock-step (see docs/logs.md).
+    Replay {
+        /// The MCAP log (`--mcap` of `imps run` / `imps serve`).
+        log: PathBuf,
+        /// The name in the key space `imps/NAME/...` (default: the recorded one).
+        #[arg(long)]
+        name: Option<String>,
+        /// Replay at X times the recorded pace (default 1).
+        #[arg(long, value_name = "X", value_parser = parse_speed, conflicts_with_all = ["as_fast_as_possible", "lockstep"])]
+        speed: Option<f64>,
+        /// Publish every frame as soon as the previous one is out.
+        #[arg(long, conflicts_with = "lockstep")]
+        as_fast_as_possible: bool,
+        /// Advance only on step requests (`imps/NAME/step`).
+        #[arg(long)]
+        lockstep: bool,
+        /// Listen on this Zenoh endpoint (repeatable; default `tcp/127.0.0.1:7447` when
+        /// neither --listen nor --connect is given).
+        #[arg(long, value_name = "ENDPOINT")]
+        listen: Vec<String>,
+        /// Connect to this Zenoh endpoint (repeatable).
+        #[arg(long, value_name = "ENDPOINT")]
+        connect: Vec<String>,
+    },
     /// Validate a case file without running it.
     Check {
         case: PathBuf,
@@ -263,21 +326,13 @@ fn main() -> ExitCode {
             out,
             average_last,
             quiet,
+            interval,
             logs,
         } => {
-            let mut scene = match load(&case, &set) {
+            let scene = match load(&case, &set) {
                 Ok(s) => s,
                 Err(code) => return code,
             };
-            // A log without frames would hold only the final state.
-            if logs.any() && scene.case.output.interval == 0 {
-                let mut set = set.clone();
-                set.push(("output.interval".into(), LOG_INTERVAL.to_string()));
-                scene = match load(&case, &set) {
-                    Ok(s) => s,
-                    Err(code) => return code,
-                };
-            }
             if !quiet {
                 let effects = scene.effects().names();
                 let scheduled: Vec<&str> = scene
@@ -308,11 +363,14 @@ fn main() -> ExitCode {
                 );
             }
             let steps = steps.map(|s| s as usize);
-            let mut sinks = match logs.sinks(&scene) {
+            let interval = interval.map(|n| n as usize).or_else(|| {
+                (logs.any(&scene) && scene.case.output.interval == 0).then_some(LOG_INTERVAL)
+            });
+            let mut sinks = match logs.sinks(&scene, None) {
                 Ok(s) => s,
                 Err(e) => {
                     eprintln!("error: {e}");
-                    return ExitCode::FAILURE;
+                    return ExitCode::from(2);
                 }
             };
             if !quiet {
@@ -322,6 +380,7 @@ fn main() -> ExitCode {
                 steps,
                 average_last,
                 out,
+                interval,
                 sinks,
             };
             match run_case(&scene, opts) {
@@ -386,6 +445,7 @@ fn main() -> ExitCode {
                 steps,
                 average_last,
                 out,
+                interval: None,
                 sinks: Progress::of(&scene, steps),
             };
             print_json(imps::analysis::run_hydrostatic(&scene, opts))
@@ -414,6 +474,7 @@ fn main() -> ExitCode {
                 steps,
                 average_last: 0,
                 out: Some(out.clone()),
+                interval: None,
                 sinks: Progress::of(&scene, steps),
             };
             print_json(
@@ -448,11 +509,11 @@ fn main() -> ExitCode {
                 steps: steps.map(|s| s as usize),
                 interval: interval.map(|s| s as usize),
             };
-            let sinks = match logs.sinks(&scene) {
+            let sinks = match logs.sinks(&scene, Some(&opts.name)) {
                 Ok(s) => s,
                 Err(e) => {
                     eprintln!("error: {e}");
-                    return ExitCode::FAILURE;
+                    return ExitCode::from(2);
                 }
             };
             let served = imps::serve::serve(&scene, &opts, sinks, |r| {
@@ -477,6 +538,55 @@ fn main() -> ExitCode {
                 Err(imps::serve::ServeError::Run(e)) => failure(&e),
                 other => print_json(other),
             }
+        }
+        Command::Replay {
+            log,
+            name,
+            speed,
+            as_fast_as_possible,
+            lockstep,
+            listen,
+            connect,
+        } => {
+            let rec = match imps::replay::Recording::read(&log) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            use imps::replay::zenoh::{replay, Pace, ReplayOptions};
+            let pace = if lockstep {
+                Pace::Lockstep
+            } else if as_fast_as_possible {
+                Pace::AsFastAsPossible
+            } else {
+                Pace::Recorded(speed.unwrap_or(1.0))
+            };
+            let opts = ReplayOptions {
+                name,
+                session: imps::serve::SessionOptions { listen, connect },
+                pace,
+                source: log.display().to_string(),
+            };
+            print_json(replay(&rec, &opts, |r| {
+                eprintln!(
+                    "imps replay: ready: {} on {} ({} frames of {} particles, {})",
+                    r.prefix,
+                    if r.listen.is_empty() {
+                        format!("connect {}", r.connect.join(", "))
+                    } else {
+                        r.listen.join(", ")
+                    },
+                    rec.frames.len(),
+                    r.particles,
+                    match pace {
+                        Pace::Lockstep => "lock-step".to_string(),
+                        Pace::AsFastAsPossible => "as fast as possible".to_string(),
+                        Pace::Recorded(x) => format!("{x}x the recorded pace"),
+                    }
+                );
+            }))
         }
         Command::Check { case, set } => {
             let scene = match load(&case, &set) {

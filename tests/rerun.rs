@@ -298,7 +298,8 @@ fn serve_writes_a_recording_too() {
     }
 }
 
-/// A file that cannot be created fails the run before it starts, with the path named.
+/// A file that cannot be created fails the run before it starts (status 2, as the other
+/// logs), with the path named.
 #[test]
 fn an_unwritable_path_fails_at_once() {
     let dir = tmp("bad");
@@ -309,7 +310,7 @@ fn an_unwritable_path_fails_at_once() {
         .arg(&rrd)
         .output()
         .expect("imps runs");
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("cannot create") && err.contains("r.rrd"),
