@@ -284,7 +284,7 @@ impl RerunSink {
             Box::new(FileLogSink(Arc::clone(&file))),
         )
         .map_err(|e| format!("{}: {e}", path.display()))?;
-        // No wall-clock `log_time` timeline: a recording depends on the run only.
+        // No wall-clock `log_time` timeline: the data depend on the run only.
         rec.set_log_time_enabled(false);
         Ok(Self {
             path,
