@@ -149,6 +149,28 @@ impl LogArgs {
     }
 }
 
+/// `imps replay LOG --rrd OUT`: the log fed to a Rerun recording.
+fn to_rrd(
+    rec: &imps::replay::Recording,
+    out: &std::path::Path,
+) -> Result<serde_json::Value, String> {
+    let scene = Scene::parse(&rec.case_text, "the log's case.toml", "recorded", &[])
+        .map_err(|e| e.to_string())?;
+    let mut sink = imps::io::rerun::RerunSink::new(out, &scene).map_err(|e| e.to_string())?;
+    let fed = match rec.dimension {
+        2 => imps::replay::feed::feed::<2>(rec, &mut sink),
+        3 => imps::replay::feed::feed::<3>(rec, &mut sink),
+        d => return Err(format!("the log is of a {d}D run")),
+    };
+    fed.map_err(|e| format!("converting to {}: {e}", out.display()))?;
+    Ok(serde_json::json!({
+        "rrd": out.display().to_string(),
+        "frames": rec.frames.len(),
+        "steps": rec.stats.len(),
+        "wall_updates": rec.wall_updates.len(),
+    }))
+}
+
 /// `--speed X`: a positive, finite factor.
 fn parse_speed(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
@@ -285,6 +307,9 @@ enum Command {
         /// Connect to this Zenoh endpoint (repeatable).
         #[arg(long, value_name = "ENDPOINT")]
         connect: Vec<String>,
+        /// Convert the log to a Rerun recording instead of publishing it (docs/logs.md).
+        #[arg(long, value_name = "OUT.rrd", conflicts_with_all = ["speed", "as_fast_as_possible", "lockstep", "listen", "connect"])]
+        rrd: Option<PathBuf>,
     },
     /// Validate a case file without running it.
     Check {
@@ -547,6 +572,7 @@ fn main() -> ExitCode {
             lockstep,
             listen,
             connect,
+            rrd,
         } => {
             let rec = match imps::replay::Recording::read(&log) {
                 Ok(r) => r,
@@ -555,6 +581,9 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
+            if let Some(out) = rrd {
+                return print_json(to_rrd(&rec, &out));
+            }
             use imps::replay::zenoh::{replay, Pace, ReplayOptions};
             let pace = if lockstep {
                 Pace::Lockstep

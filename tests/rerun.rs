@@ -317,3 +317,50 @@ fn an_unwritable_path_fails_at_once() {
         "{err}"
     );
 }
+
+/// `imps replay LOG --rrd OUT`: an MCAP log converted to a recording Rerun reads, with the
+/// frames and step series of the run (its last frame equal to the run's `final.csv`);
+/// the dummies and the `C_m` grid are not in a log, so not in the converted recording.
+#[test]
+fn a_log_converts_to_a_recording_rerun_reads() {
+    let dir = tmp("replay-rrd");
+    let log = dir.join("r.mcap");
+    let o = Command::new(env!("CARGO_BIN_EXE_imps"))
+        .args([
+            "run",
+            "cases/hydrostatic_circle.toml",
+            "--steps",
+            "30",
+            "--quiet",
+        ])
+        .arg("--mcap")
+        .arg(&log)
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .expect("imps runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rrd = dir.join("converted.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_imps"))
+        .arg("replay")
+        .arg(&log)
+        .arg("--rrd")
+        .arg(&rrd)
+        .output()
+        .expect("imps replay runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["frames"], 3);
+    assert_eq!(summary["steps"], 30);
+    assert_complete(&rrd);
+    let expect = Expect {
+        dimension: 2,
+        frames: 3,
+        steps: 30,
+        precompute: false,
+        error: None,
+    };
+    if let Some(r) = check_rrd(&rrd, &dir, expect) {
+        assert_eq!(frames(&r), [10, 20, 30]);
+    }
+}
