@@ -73,13 +73,11 @@ fn topics(bytes: &[u8]) -> Topics {
     t
 }
 
-/// The metadata record `imps` and the attachments by name, read with the `mcap` crate.
-fn metadata_and_attachments(
-    bytes: &[u8],
-) -> (
-    BTreeMap<String, String>,
-    BTreeMap<String, (String, Vec<u8>)>,
-) {
+/// Attachments by name: media type and bytes.
+type Attachments = BTreeMap<String, (String, Vec<u8>)>;
+
+/// The metadata record `imps` and the attachments, read with the `mcap` crate.
+fn metadata_and_attachments(bytes: &[u8]) -> (BTreeMap<String, String>, Attachments) {
     let summary = mcap::Summary::read(bytes)
         .unwrap()
         .expect("a summary section");
