@@ -406,3 +406,23 @@ fn a_log_fed_to_a_sink_gives_the_same_messages() {
     assert_eq!(again.walls.len(), rec.walls.len());
     assert_eq!(again.case_text, rec.case_text);
 }
+
+/// The case file's `[output] mcap` asks for the log as `--mcap` does.
+#[test]
+fn the_case_file_can_ask_for_the_log() {
+    let dir = tmp("case-key");
+    let log = dir.join("c.mcap");
+    ok(&imps(&[
+        "run",
+        "cases/hydrostatic_circle.toml",
+        "--steps",
+        "3",
+        "--set",
+        "wall.model=flat",
+        "--set",
+        &format!("output.mcap={:?}", log.to_str().unwrap()),
+        "-q",
+    ]));
+    let t = topics(&std::fs::read(&log).unwrap());
+    assert_eq!(t["imps/hydrostatic_circle/stats"].3, 3);
+}
