@@ -24,7 +24,7 @@
 use super::foxglove::{
     encode_point_cloud, nanos, schema, wall_scene_update, POINT_CLOUD_SCHEMA, SCENE_UPDATE_SCHEMA,
 };
-use super::stats::{frame_attachment, step_stats, STEP_STATS_SCHEMA};
+use super::stats::{frame_attachment, params_with_ranges, step_stats, STEP_STATS_SCHEMA};
 use super::summary::Summary;
 use super::wall_shape::WallDrawer;
 use super::{Frame, RunInfo, SceneView, Sink, SinkResult, StepView};
@@ -287,22 +287,7 @@ impl McapSink {
 
 /// The metadata record: every value a string (JSON for lists and objects).
 fn run_metadata(info: &RunInfo, prefix: &str) -> BTreeMap<String, String> {
-    let params: serde_json::Map<String, serde_json::Value> = info
-        .params
-        .iter()
-        .map(|(d, v)| {
-            let mut o = serde_json::Map::new();
-            o.insert("value".into(), json!(v));
-            if let Some(lo) = d.min {
-                o.insert("min".into(), json!(lo));
-            }
-            if let Some(hi) = d.max {
-                o.insert("max".into(), json!(hi));
-            }
-            o.insert("scheduled".into(), json!(info.scheduled.contains(&d.name)));
-            (d.name.clone(), serde_json::Value::Object(o))
-        })
-        .collect();
+    let params = params_with_ranges(&info.params, &info.scheduled);
     let s = |v: serde_json::Value| v.to_string();
     BTreeMap::from([
         ("imps_version".into(), env!("CARGO_PKG_VERSION").into()),
@@ -316,7 +301,7 @@ fn run_metadata(info: &RunInfo, prefix: &str) -> BTreeMap<String, String> {
         ("dt".into(), s(json!(info.dt))),
         ("wall_model".into(), info.wall_model.clone()),
         ("effects".into(), s(json!(info.effects))),
-        ("params".into(), s(serde_json::Value::Object(params))),
+        ("params".into(), s(params)),
         ("fields".into(), s(json!(info.fields))),
         ("particles".into(), info.particles.to_string()),
         ("start_step".into(), info.start_step.to_string()),

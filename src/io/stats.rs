@@ -11,6 +11,28 @@ pub fn params_json(params: &[(String, f64)]) -> Value {
     Value::Object(params.iter().map(|(k, v)| (k.clone(), json!(v))).collect())
 }
 
+/// The wall parameters with their ranges, as the Zenoh `params` query answers them and
+/// the MCAP metadata records them: `{"<PARAM>": {"value", "min", "max", "scheduled"}}`
+/// (`min` / `max` only where set).
+pub fn params_with_ranges(params: &crate::geometry::Params, scheduled: &[String]) -> Value {
+    let m: Map<String, Value> = params
+        .iter()
+        .map(|(d, v)| {
+            let mut o = Map::new();
+            o.insert("value".into(), json!(v));
+            if let Some(lo) = d.min {
+                o.insert("min".into(), json!(lo));
+            }
+            if let Some(hi) = d.max {
+                o.insert("max".into(), json!(hi));
+            }
+            o.insert("scheduled".into(), json!(scheduled.contains(&d.name)));
+            (d.name.clone(), Value::Object(o))
+        })
+        .collect();
+    Value::Object(m)
+}
+
 /// A frame's attachment on Zenoh (and its MCAP `frame_attachment` message): JSON
 /// `{"step", "time", "params"}` (`docs/zenoh.md`).
 pub fn frame_attachment(step: usize, time: f64, params: &[(String, f64)]) -> String {

@@ -15,7 +15,7 @@ use super::recording::Recording;
 use crate::serve::keys::KeySpace;
 use crate::serve::session::{config, SessionOptions};
 use crate::serve::sink::{add_publishing, frame_encoding};
-use crate::serve::stepper::{parse_step_count, Ready, ServeError};
+use crate::serve::stepper::{declare_inputs, parse_step_count, Command, Ready, ServeError};
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
@@ -24,8 +24,7 @@ use zenoh::bytes::Encoding;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh::query::Query;
-use zenoh::sample::Sample;
-use zenoh::{Session, Wait};
+use zenoh::Wait;
 
 /// How fast a recording is replayed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -59,13 +58,6 @@ pub struct ReplaySummary {
     /// The recorded run's last step and whether it ended with an error.
     pub last_step: usize,
     pub recorded_error: bool,
-}
-
-enum Command {
-    Param { key: String, payload: Vec<u8> },
-    Params(Query),
-    StepQuery(Query),
-    StepPut(Vec<u8>),
 }
 
 struct Replayer<'a> {
@@ -127,7 +119,7 @@ impl Replayer<'_> {
 
     fn handle(&mut self, cmd: Command, pending: &mut Vec<(usize, Option<Query>)>) {
         match cmd {
-            Command::Param { key, payload } => {
+            Command::Param { key, payload, .. } => {
                 let reason = format!(
                     "this is a replay of {}: a recording's wall parameters cannot change",
                     self.source
@@ -154,7 +146,7 @@ impl Replayer<'_> {
                     }
                 }
             }
-            Command::StepPut(payload) => match self.check_step(&payload, pending) {
+            Command::StepPut { payload } => match self.check_step(&payload, pending) {
                 Ok(n) => pending.push((n, None)),
                 Err(reason) => {
                     let key = self.keys.step();
@@ -238,55 +230,6 @@ impl Replayer<'_> {
         }
         Ok(())
     }
-}
-
-/// Declare the inputs feeding the loop's channel.
-fn declare_inputs(
-    session: &Session,
-    keys: &KeySpace,
-    tx: &Sender<Command>,
-) -> Result<Vec<Box<dyn std::any::Any>>, ServeError> {
-    let mut held: Vec<Box<dyn std::any::Any>> = Vec::new();
-    let t = tx.clone();
-    let sub = session
-        .declare_subscriber(keys.param_wildcard())
-        .callback(move |s: Sample| {
-            let _ = t.send(Command::Param {
-                key: s.key_expr().as_str().to_string(),
-                payload: s.payload().to_bytes().into_owned(),
-            });
-        })
-        .wait()
-        .map_err(zerr)?;
-    held.push(Box::new(sub));
-    let t = tx.clone();
-    let sub = session
-        .declare_subscriber(keys.step())
-        .callback(move |s: Sample| {
-            let _ = t.send(Command::StepPut(s.payload().to_bytes().into_owned()));
-        })
-        .wait()
-        .map_err(zerr)?;
-    held.push(Box::new(sub));
-    let t = tx.clone();
-    let q = session
-        .declare_queryable(keys.params())
-        .callback(move |q: Query| {
-            let _ = t.send(Command::Params(q));
-        })
-        .wait()
-        .map_err(zerr)?;
-    held.push(Box::new(q));
-    let t = tx.clone();
-    let q = session
-        .declare_queryable(keys.step())
-        .callback(move |q: Query| {
-            let _ = t.send(Command::StepQuery(q));
-        })
-        .wait()
-        .map_err(zerr)?;
-    held.push(Box::new(q));
-    Ok(held)
 }
 
 /// Replay `rec` until its last frame (free-running) or until its last recorded step has

@@ -14,15 +14,14 @@
 use super::keys::KeySpace;
 use super::session::{config, SessionOptions};
 use super::sink::{lock, Status, ZenohSink};
-use crate::geometry::Wall;
+use crate::io::stats::params_with_ranges;
 use crate::io::summary::Summary;
 use crate::io::AnyDimSink;
-use crate::mps::Simulation;
 use crate::runner::{RunError, Runner};
 use crate::scene::Scene;
 use crate::wall_driver::WallUpdateStats;
 use serde::Serialize;
-use serde_json::{json, Value};
+use serde_json::json;
 use std::collections::VecDeque;
 use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex};
@@ -194,7 +193,11 @@ impl Server<'_> {
                 }
             }
             Command::Params(q) => {
-                let body = params_json(runner.simulation(), &runner.info().scheduled).to_string();
+                let body = params_with_ranges(
+                    runner.simulation().wall().params(),
+                    &runner.info().scheduled,
+                )
+                .to_string();
                 let _ = q
                     .reply(self.keys.params(), body)
                     .encoding(Encoding::APPLICATION_JSON)
@@ -343,30 +346,8 @@ fn parse_number(payload: &[u8]) -> Result<f64, String> {
         .map_err(|_| format!("payload `{s}` is not a number (expected e.g. 0.41)"))
 }
 
-/// `{name: {"value", "min", "max", "scheduled"}}` (`min` / `max` only where set).
-fn params_json<const D: usize>(sim: &Simulation<D, Wall<D>>, scheduled: &[String]) -> Value {
-    let m: serde_json::Map<String, Value> = sim
-        .wall()
-        .params()
-        .iter()
-        .map(|(d, v)| {
-            let mut o = serde_json::Map::new();
-            o.insert("value".into(), json!(v));
-            if let Some(lo) = d.min {
-                o.insert("min".into(), json!(lo));
-            }
-            if let Some(hi) = d.max {
-                o.insert("max".into(), json!(hi));
-            }
-            o.insert("scheduled".into(), json!(scheduled.contains(&d.name)));
-            (d.name.clone(), Value::Object(o))
-        })
-        .collect();
-    Value::Object(m)
-}
-
 /// Declare the subscribers and queryables that feed the loop's channel.
-fn declare_inputs(
+pub(crate) fn declare_inputs(
     session: &Session,
     keys: &KeySpace,
     tx: &Sender<Command>,
