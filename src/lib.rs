@@ -11,6 +11,8 @@ pub mod analysis;
 pub mod boundary;
 #[cfg(feature = "figures")]
 pub mod figures;
+#[cfg(feature = "fmi")]
+pub mod fmi;
 pub mod geometry;
 pub mod io;
 pub mod kernel;

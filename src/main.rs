@@ -311,6 +311,26 @@ enum Command {
         #[arg(long, value_name = "OUT.rrd", conflicts_with_all = ["speed", "as_fast_as_possible", "lockstep", "listen", "connect"])]
         rrd: Option<PathBuf>,
     },
+    /// Package a case as an FMI Co-Simulation FMU (docs/fmu.md): modelDescription.xml,
+    /// the shared library (build it with `cargo build --release -p imps-fmu`), the case
+    /// under resources/ and documentation/index.html.
+    Fmu {
+        /// The case file (TOML).
+        case: PathBuf,
+        /// The FMU to write.
+        #[arg(short = 'o', long = "output", value_name = "OUT.fmu")]
+        output: PathBuf,
+        /// FMI version of the FMU.
+        #[arg(long, value_name = "3|2", default_value_t = 3, value_parser = clap::value_parser!(u8).range(2..=3))]
+        fmi_version: u8,
+        /// Override a case-file value by its dotted key (the FMU runs the case after them).
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
+        set: Vec<(String, String)>,
+        /// The shared library to package (default: $IMPS_FMU_LIBRARY, else libimps_fmu.so
+        /// next to this executable).
+        #[arg(long, value_name = "FILE")]
+        library: Option<PathBuf>,
+    },
     /// Validate a case file without running it.
     Check {
         case: PathBuf,
@@ -616,6 +636,37 @@ fn main() -> ExitCode {
                     }
                 );
             }))
+        }
+        Command::Fmu {
+            case,
+            output,
+            fmi_version,
+            set,
+            library,
+        } => {
+            use imps::fmi::package::{find_library, package};
+            let scene = match load(&case, &set) {
+                Ok(s) => s,
+                Err(code) => return code,
+            };
+            let version = if fmi_version == 2 {
+                imps::fmi::FmiVersion::V2
+            } else {
+                imps::fmi::FmiVersion::V3
+            };
+            if let Ok(vars) = imps::fmi::Variables::of(&scene) {
+                for w in vars.wall_params.iter().filter(|w| w.unit.is_none()) {
+                    eprintln!(
+                        "warning: wall parameter `{}` has no unit; give it one in the case \
+                         (`{} = {{ value = .., unit = \"m\" }}`)",
+                        w.name, w.name
+                    );
+                }
+            }
+            print_json(
+                find_library(library.as_deref())
+                    .and_then(|lib| package(&scene, version, &lib, &output)),
+            )
         }
         Command::Check { case, set } => {
             let scene = match load(&case, &set) {

@@ -3,6 +3,7 @@
 # (target/pyenv, or $IMPS_PYENV) with the pinned clients of tools/requirements.txt
 # (installed again only when that file changed), puts its bin first on PATH, exports
 # IMPS_PYTHON (the interpreter tests/serve.rs runs the example controller with), then runs
+# `cargo build --release -p imps-fmu` (the FMU library tests/fmu.rs packages) and
 # `cargo test --release "$@"`.
 # Usage: tools/test.sh [CARGO TEST ARGS...]   e.g. tools/test.sh --test serve
 #        tools/test.sh --setup                only prepare the environment, print IMPS_PYTHON
@@ -34,4 +35,7 @@ if [ "${1:-}" = "--setup" ]; then
   echo "$IMPS_PYTHON"
   exit 0
 fi
+# The FMU's shared library (tests/fmu.rs packages it): built on its own, so the library
+# core goes into it without the command line's features.
+cargo build --release -p imps-fmu
 exec cargo test --release "$@"

@@ -7,8 +7,10 @@
 //! ```toml
 //! [wall.params]
 //! height = 0.3
-//! radius = { value = 0.4, min = 0.05, max = 1.0 }
+//! radius = { value = 0.4, min = 0.05, max = 1.0, unit = "m" }
 //! ```
+//! `unit` (optional) is the value's unit as FMI and SI write it (`m`, `rad`, `m/s`); the
+//! FMU declares it on the parameter's variables (`docs/fmu.md`).
 //! The table keeps the order in which the deserializer yields the keys (for the `toml`
 //! crate without its `preserve_order` feature: sorted by name).
 
@@ -58,6 +60,8 @@ pub struct ParamDef {
     pub name: String,
     pub min: Option<f64>,
     pub max: Option<f64>,
+    /// The value's unit (`m`, `rad`), when the case gives one.
+    pub unit: Option<String>,
 }
 
 impl ParamDef {
@@ -147,11 +151,21 @@ impl Params {
         if bad_bound(min) || bad_bound(max) || matches!((min, max), (Some(a), Some(b)) if a > b) {
             return Err(ParamError::InvalidRange { name, min, max });
         }
-        let def = ParamDef { name, min, max };
+        let def = ParamDef {
+            name,
+            min,
+            max,
+            unit: None,
+        };
         def.check(value)?;
         self.defs.push(def);
         self.values.push(value);
         Ok(self.defs.len() - 1)
+    }
+
+    /// Give the parameter at index `i` a unit (panics if `i` is out of bounds).
+    pub fn set_unit(&mut self, i: usize, unit: impl Into<String>) {
+        self.defs[i].unit = Some(unit.into());
     }
 
     /// Builder form of [`add`](Params::add) without a range.
@@ -258,6 +272,8 @@ struct ParamTable {
     min: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     max: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    unit: Option<String>,
 }
 
 /// A bare number or a [`ParamTable`].
@@ -272,7 +288,7 @@ impl<'de> Deserialize<'de> for ParamEntry {
         impl<'de> Visitor<'de> for EntryVisitor {
             type Value = ParamEntry;
             fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                f.write_str("a number or a table { value = .., min = .., max = .. }")
+                f.write_str("a number or a table { value = .., min = .., max = .., unit = .. }")
             }
             fn visit_f64<E: de::Error>(self, v: f64) -> Result<ParamEntry, E> {
                 Ok(ParamEntry::Number(v))
@@ -296,13 +312,14 @@ impl Serialize for Params {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let mut map = s.serialize_map(Some(self.len()))?;
         for (def, value) in self.iter() {
-            if def.min.is_none() && def.max.is_none() {
+            if def.min.is_none() && def.max.is_none() && def.unit.is_none() {
                 map.serialize_entry(&def.name, &value)?;
             } else {
                 let table = ParamTable {
                     value,
                     min: def.min,
                     max: def.max,
+                    unit: def.unit.clone(),
                 };
                 map.serialize_entry(&def.name, &table)?;
             }
@@ -324,13 +341,16 @@ impl<'de> Deserialize<'de> for Params {
                 while let Some(name) = map.next_key::<String>()? {
                     // `toml` appends "in `name`" to errors from the value itself.
                     let entry: ParamEntry = map.next_value()?;
-                    let (value, min, max) = match entry {
-                        ParamEntry::Number(v) => (v, None, None),
-                        ParamEntry::Table(t) => (t.value, t.min, t.max),
+                    let (value, min, max, unit) = match entry {
+                        ParamEntry::Number(v) => (v, None, None, None),
+                        ParamEntry::Table(t) => (t.value, t.min, t.max, t.unit),
                     };
-                    params
+                    let i = params
                         .add(name, value, min, max)
                         .map_err(de::Error::custom)?;
+                    if let Some(unit) = unit {
+                        params.set_unit(i, unit);
+                    }
                 }
                 Ok(params)
             }

@@ -252,6 +252,29 @@ impl<const D: usize> Runner<D> {
         self.sim.state()
     }
 
+    /// Continue from `state`, a state of this run saved earlier or later (an FMU master's
+    /// rollback, `fmi3SetFMUState`): the simulation is rebuilt from it in place, keeping the
+    /// wall driver and its recompute plan, and queued changes are dropped. A run ended by a
+    /// failed step steps again, unless its sinks were finished (they would not take more).
+    pub fn set_state(&mut self, state: SimState<D>) -> Result<(), RunError> {
+        if self.ended.is_some() && !self.sinks.is_empty() {
+            let why = self.failure.clone().unwrap_or_else(|| "finished".into());
+            return Err(RunError::Ended(why));
+        }
+        let settings = self.sim.settings().clone();
+        self.sim = Simulation::restore(settings, self.sim.wall().clone(), state)?;
+        self.pending.clear();
+        self.ended = None;
+        self.failure = None;
+        self.last_frame_step = None;
+        Ok(())
+    }
+
+    /// The box the wall is drawn and measured in (the corrected model's grid region).
+    pub fn wall_bounds(&self) -> Aabb<D> {
+        self.geometry.bounds
+    }
+
     /// Write the state to `path` (through a `.partial` file, renamed when whole).
     pub fn save_state(&self, path: &Path) -> Result<(), RunError> {
         let tmp = path.with_extension("partial");
