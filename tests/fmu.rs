@@ -35,24 +35,26 @@ fn have_fmpy() -> bool {
     ok
 }
 
-/// The coarse paper's case the checks use: l = 0.02 and a short relaxation, so an
-/// instance is made in about a second.
-const COARSE: &[&str] = &[
-    "numerics.spacing=0.02",
+/// The paper's case with a short relaxation (300 iterations, not 3000), so an instance is
+/// made in about a second.
+const QUICK: &[&str] = &[
     "wall.correction.surface_iterations=300",
     "wall.correction.volume_iterations=300",
 ];
 
-/// `imps fmu cases/hydrostatic_circle.toml` with `COARSE` and `set`, of FMI `version`.
+/// The coarse case most checks use: l = 0.02 (580 particles).
+const COARSE: &[&str] = &["numerics.spacing=0.02"];
+
+/// `imps fmu cases/hydrostatic_circle.toml` with `QUICK` and `set`, of FMI `version`.
 fn make_fmu(dir: &Path, version: u8, set: &[&str]) -> PathBuf {
-    let out = dir.join(format!("circle{version}.fmu"));
+    let out = dir.join(format!("circle{version}-{}.fmu", set.len()));
     let mut cmd = imps();
     cmd.arg("fmu")
         .arg(root().join("cases/hydrostatic_circle.toml"))
         .arg("-o")
         .arg(&out)
         .args(["--fmi-version", &version.to_string()]);
-    for s in COARSE.iter().chain(set) {
+    for s in QUICK.iter().chain(set) {
         cmd.args(["--set", s]);
     }
     let o = cmd.output().expect("runs imps");
@@ -98,7 +100,7 @@ fn tempdir(name: &str) -> PathBuf {
 #[test]
 fn archive_layout_and_lean_library() {
     let dir = tempdir("layout");
-    let fmu = make_fmu(&dir, 3, &["wall.model=flat"]);
+    let fmu = make_fmu(&dir, 3, &["numerics.spacing=0.02", "wall.model=flat"]);
     let o = Command::new("unzip").arg("-l").arg(&fmu).output();
     let Ok(o) = o else {
         eprintln!("no unzip: layout not listed");
@@ -173,8 +175,9 @@ fn bad_input_is_refused() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Both versions: FMPy validates them, and a hydrostatic run balances the fluid's weight
-/// on the wall within 3% at rest.
+/// Both versions: FMPy validates them, and a hydrostatic run of the paper's case
+/// (l = 0.01) balances the fluid's weight on the wall within 3% at rest (measured: 1.4%;
+/// at l = 0.02 the corrected model's pressure is 3% high).
 #[test]
 fn validated_and_hydrostatic_with_fmpy() {
     if !have_fmpy() {
@@ -190,7 +193,7 @@ fn validated_and_hydrostatic_with_fmpy() {
             .unwrap()
             .iter()
             .any(|i| i == "input.radius"));
-        let h = check(&["hydrostatic", fmu, "2.4", "0.03"]);
+        let h = check(&["hydrostatic", fmu, "3.0", "0.03"]);
         assert!(h["relative_error"].as_f64().unwrap() < 0.03);
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -205,7 +208,7 @@ fn input_moves_the_wall_with_fmpy() {
     }
     let dir = tempdir("moving");
     for version in [3, 2] {
-        let fmu = make_fmu(&dir, version, &[]);
+        let fmu = make_fmu(&dir, version, COARSE);
         let fmu = fmu.to_str().unwrap();
         check(&["moving", fmu, "radius", "0.4", "0.43", "1.5", "1.65", "2.1"]);
     }
@@ -221,7 +224,7 @@ fn instances_and_rollback_with_fmpy() {
     }
     let dir = tempdir("instances");
     for version in [3, 2] {
-        let fmu = make_fmu(&dir, version, &[]);
+        let fmu = make_fmu(&dir, version, COARSE);
         let fmu = fmu.to_str().unwrap();
         check(&["interleaved", fmu, "12"]);
         check(&["rollback", fmu, "5"]);
@@ -237,7 +240,7 @@ fn memory_over_many_instances_with_fmpy() {
         return;
     }
     let dir = tempdir("memory");
-    let fmu = make_fmu(&dir, 3, &[]);
+    let fmu = make_fmu(&dir, 3, COARSE);
     let m = check(&["memory", fmu.to_str().unwrap(), "12"]);
     assert!(m["growth_mb"].as_f64().unwrap() < 30.0);
     let _ = std::fs::remove_dir_all(&dir);

@@ -5,9 +5,10 @@ Usage: check_fmu.py COMMAND FMU [ARGS]
 
   validate FMU                 fmpy.validate_fmu reports no problems; the description
                                declares units on every Float64 variable.
-  hydrostatic FMU T TOL        simulate_fmu to T seconds with no input: at the end the
-                               fluid is at rest and the wall force balances its weight,
-                               |F_up - W| <= TOL W, |F_side| <= TOL W.
+  hydrostatic FMU T TOL        simulate_fmu to T seconds with no input: over the last
+                               quarter of the run the fluid is at rest and the mean wall
+                               force balances its weight W = rho |g| N l^D:
+                               ||F_down| - W| <= TOL W, |F_side| <= TOL W.
   moving FMU PARAM V0 V1 T0 T1 T
                                simulate_fmu with an input signal ramping input.PARAM from
                                V0 (until T0) to V1 (at T1), to T seconds: the outputs stay
@@ -97,6 +98,9 @@ def cmd_hydrostatic(path, stop, tol):
     axes = "xyz"[:d]
     up = axes[-1]
     last = r[-1]
+    # At rest the force still jitters with the particles' pressure (about 1.5% per step):
+    # its mean over the last quarter of the run is compared.
+    tail = r[len(r) * 3 // 4 :]
     # The fluid's weight: particles of volume l^D (l from the FMU's case).
     unzip = extract(path)
     with open(os.path.join(unzip, "resources", "case.toml")) as f:
@@ -112,13 +116,15 @@ def cmd_hydrostatic(path, stop, tol):
         elif s.startswith("gravity"):
             g = [float(x) for x in s.split("=")[1].strip(" []").split(",")]
     weight = density * abs(g[-1]) * last["particle_count"] * spacing**d
-    f_up = last[f"force.{up}"]
-    side = max(abs(last[f"force.{a}"]) for a in axes[:-1])
+    f_up = float(np.mean(tail[f"force.{up}"]))
+    side = max(abs(float(np.mean(tail[f"force.{a}"]))) for a in axes[:-1])
     # The fluid pushes the wall down: the force on the wall along gravity is the weight.
     err = abs(abs(f_up) - weight) / weight
     figures = {
         "weight": weight,
         f"force.{up}": f_up,
+        f"force.{up}_last": last[f"force.{up}"],
+        "tail_from": float(tail["time"][0]),
         "side_force": side,
         "relative_error": err,
         "side_relative": side / weight,

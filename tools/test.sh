@@ -38,4 +38,9 @@ fi
 # The FMU's shared library (tests/fmu.rs packages it): built on its own, so the library
 # core goes into it without the command line's features.
 cargo build --release -p imps-fmu
+# The FMU library's own tests (its C functions called directly: fmu/tests/) with the full
+# suite, not with a selection.
+if [ $# -eq 0 ]; then
+  cargo test --release -p imps-fmu
+fi
 exec cargo test --release "$@"

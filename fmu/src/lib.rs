@@ -10,3 +10,5 @@
 mod common;
 pub mod fmi2;
 pub mod fmi3;
+
+pub use common::Status;

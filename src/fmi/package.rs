@@ -1,8 +1,9 @@
 //! `imps fmu`: a case packaged as an FMI Co-Simulation FMU, a zip archive (FMI 3.0 and
 //! 2.0, "FMU distribution") of
 //! - `modelDescription.xml` ([`super::model_description`]);
-//! - `binaries/x86_64-linux/MODEL.so`: the shared library built from `fmu/` (the library
-//!   core and the FMI front end only), renamed to the model identifier;
+//! - `binaries/x86_64-linux/MODEL.so` (FMI 2.0: `binaries/linux64/`): the shared library
+//!   built from `fmu/` (the library core and the FMI front end only), renamed to the model
+//!   identifier;
 //! - `resources/case.toml`: the case text after `--set`, which the library runs;
 //! - `documentation/index.html`.
 
@@ -55,6 +56,15 @@ pub fn find_library(given: Option<&Path>) -> Result<PathBuf, PackageError> {
     Err(PackageError::NoLibrary {
         looked: looked.join(", "),
     })
+}
+
+/// The binaries' folder of this platform: FMI 3.0 names it by architecture and OS, FMI 2.0
+/// by OS and word size.
+pub fn platform(version: FmiVersion) -> &'static str {
+    match version {
+        FmiVersion::V3 => "x86_64-linux",
+        FmiVersion::V2 => "linux64",
+    }
 }
 
 /// The model identifier of a case name: a C identifier (letters, digits, `_`).
@@ -111,7 +121,7 @@ pub fn package(
     let docs = documentation(&d, &vars, version);
     let entries: [(String, &[u8], _); 4] = [
         ("modelDescription.xml".into(), description.as_bytes(), opts),
-        (format!("binaries/x86_64-linux/{id}.so"), &lib, bin_opts),
+        (format!("binaries/{}/{id}.so", platform(version)), &lib, bin_opts),
         ("resources/case.toml".into(), scene.text.as_bytes(), opts),
         ("documentation/index.html".into(), docs.as_bytes(), opts),
     ];
