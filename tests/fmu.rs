@@ -95,54 +95,55 @@ fn tempdir(name: &str) -> PathBuf {
     d
 }
 
-/// The archive holds what FMI's "FMU distribution" asks for, the library is the lean
-/// one, and `--set` reaches the packaged case.
+/// One entry of a zip archive.
+fn entry(archive: &mut zip::ZipArchive<std::fs::File>, name: &str) -> Vec<u8> {
+    use std::io::Read;
+    let mut f = archive
+        .by_name(name)
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    let mut bytes = Vec::new();
+    f.read_to_end(&mut bytes).unwrap();
+    bytes
+}
+
+/// The archive holds what FMI's "FMU distribution" asks for (binaries under the version's
+/// platform name), the library is the lean one, and `--set` reaches the packaged case.
 #[test]
 fn archive_layout_and_lean_library() {
     let dir = tempdir("layout");
-    let fmu = make_fmu(&dir, 3, &["numerics.spacing=0.02", "wall.model=flat"]);
-    let o = Command::new("unzip").arg("-l").arg(&fmu).output();
-    let Ok(o) = o else {
-        eprintln!("no unzip: layout not listed");
-        return;
-    };
-    let list = String::from_utf8_lossy(&o.stdout);
-    for entry in [
-        "modelDescription.xml",
-        "binaries/x86_64-linux/hydrostatic_circle.so",
-        "resources/case.toml",
-        "documentation/index.html",
-    ] {
-        assert!(list.contains(entry), "{entry} missing from:\n{list}");
-    }
-    let case = Command::new("unzip")
-        .arg("-p")
-        .arg(&fmu)
-        .arg("resources/case.toml")
-        .output()
-        .unwrap();
-    let case = String::from_utf8_lossy(&case.stdout);
-    assert!(
-        case.contains("spacing = 0.02"),
-        "--set not applied:\n{case}"
-    );
-    assert!(case.contains("model = \"flat\""));
-    // No front end but FMI's went into the library.
-    let lib = Command::new("unzip")
-        .arg("-p")
-        .arg(&fmu)
-        .arg("binaries/x86_64-linux/hydrostatic_circle.so")
-        .output()
-        .unwrap()
-        .stdout;
-    let text = String::from_utf8_lossy(&lib);
-    for absent in ["zenoh", "re_sdk", "plotters", "clap"] {
+    for (version, platform) in [(3, "x86_64-linux"), (2, "linux64")] {
+        let fmu = make_fmu(&dir, version, &["numerics.spacing=0.02", "wall.model=flat"]);
+        let mut archive = zip::ZipArchive::new(std::fs::File::open(&fmu).unwrap()).unwrap();
+        let library = format!("binaries/{platform}/hydrostatic_circle.so");
+        let names: Vec<String> = archive
+            .file_names()
+            .map(|n| n.expect("a UTF-8 name").into_owned())
+            .collect();
+        for e in [
+            "modelDescription.xml",
+            library.as_str(),
+            "resources/case.toml",
+            "documentation/index.html",
+        ] {
+            assert!(names.iter().any(|n| n == e), "{e} missing from {names:?}");
+        }
+        let case = String::from_utf8(entry(&mut archive, "resources/case.toml")).unwrap();
         assert!(
-            !text.contains(absent),
-            "the FMU library contains `{absent}`"
+            case.contains("spacing = 0.02"),
+            "--set not applied:\n{case}"
         );
+        assert!(case.contains("model = \"flat\""));
+        // No front end but FMI's went into the library.
+        let lib = entry(&mut archive, &library);
+        let text = String::from_utf8_lossy(&lib);
+        for absent in ["zenoh", "re_sdk", "plotters", "clap"] {
+            assert!(
+                !text.contains(absent),
+                "the FMU library contains `{absent}`"
+            );
+        }
+        assert!(text.contains("fmi3DoStep") && text.contains("fmi2DoStep"));
     }
-    assert!(text.contains("fmi3DoStep") && text.contains("fmi2DoStep"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -72,23 +72,39 @@ unsafe fn cycle3(resources: &CString, token: &CString, radius_input: u32) {
         std::ptr::null_mut(),
     );
     assert!(!inst.is_null());
-    ok(fmi3::fmi3EnterInitializationMode(inst, false, 0.0, 0.0, false, 0.0));
+    ok(fmi3::fmi3EnterInitializationMode(
+        inst, false, 0.0, 0.0, false, 0.0,
+    ));
     ok(fmi3::fmi3ExitInitializationMode(inst));
     let h = 0.03;
     let (mut a, mut b, mut c, mut t) = (false, false, false, 0.0);
-    ok(fmi3::fmi3DoStep(inst, 0.0, h, false, &mut a, &mut b, &mut c, &mut t));
+    ok(fmi3::fmi3DoStep(
+        inst, 0.0, h, false, &mut a, &mut b, &mut c, &mut t,
+    ));
     let mut state: *mut c_void = std::ptr::null_mut();
     ok(fmi3::fmi3GetFMUState(inst, &mut state));
     let v = 0.401;
     ok(fmi3::fmi3SetFloat64(inst, &radius_input, 1, &v, 1));
-    ok(fmi3::fmi3DoStep(inst, h, h, false, &mut a, &mut b, &mut c, &mut t));
+    ok(fmi3::fmi3DoStep(
+        inst, h, h, false, &mut a, &mut b, &mut c, &mut t,
+    ));
     ok(fmi3::fmi3SetFMUState(inst, state));
     let mut size = 0;
     ok(fmi3::fmi3SerializedFMUStateSize(inst, state, &mut size));
     let mut bytes = vec![0u8; size];
-    ok(fmi3::fmi3SerializeFMUState(inst, state, bytes.as_mut_ptr(), size));
+    ok(fmi3::fmi3SerializeFMUState(
+        inst,
+        state,
+        bytes.as_mut_ptr(),
+        size,
+    ));
     let mut back: *mut c_void = std::ptr::null_mut();
-    ok(fmi3::fmi3DeserializeFMUState(inst, bytes.as_ptr(), size, &mut back));
+    ok(fmi3::fmi3DeserializeFMUState(
+        inst,
+        bytes.as_ptr(),
+        size,
+        &mut back,
+    ));
     ok(fmi3::fmi3SetFMUState(inst, back));
     ok(fmi3::fmi3FreeFMUState(inst, &mut back));
     ok(fmi3::fmi3FreeFMUState(inst, &mut state));
@@ -99,9 +115,13 @@ unsafe fn cycle3(resources: &CString, token: &CString, radius_input: u32) {
         Status::Error
     );
     ok(fmi3::fmi3Reset(inst));
-    ok(fmi3::fmi3EnterInitializationMode(inst, false, 0.0, 0.0, false, 0.0));
+    ok(fmi3::fmi3EnterInitializationMode(
+        inst, false, 0.0, 0.0, false, 0.0,
+    ));
     ok(fmi3::fmi3ExitInitializationMode(inst));
-    ok(fmi3::fmi3DoStep(inst, 0.0, h, false, &mut a, &mut b, &mut c, &mut t));
+    ok(fmi3::fmi3DoStep(
+        inst, 0.0, h, false, &mut a, &mut b, &mut c, &mut t,
+    ));
     ok(fmi3::fmi3Terminate(inst));
     fmi3::fmi3FreeInstance(inst);
 }
@@ -115,7 +135,15 @@ unsafe fn cycle2(uri: &CString, token: &CString) {
         step_finished: std::ptr::null_mut(),
         component_environment: std::ptr::null_mut(),
     };
-    let c = fmi2::fmi2Instantiate(name.as_ptr(), 1, token.as_ptr(), uri.as_ptr(), &callbacks, 0, 0);
+    let c = fmi2::fmi2Instantiate(
+        name.as_ptr(),
+        1,
+        token.as_ptr(),
+        uri.as_ptr(),
+        &callbacks,
+        0,
+        0,
+    );
     assert!(!c.is_null());
     ok(fmi2::fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0));
     ok(fmi2::fmi2EnterInitializationMode(c));

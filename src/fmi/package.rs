@@ -121,7 +121,11 @@ pub fn package(
     let docs = documentation(&d, &vars, version);
     let entries: [(String, &[u8], _); 4] = [
         ("modelDescription.xml".into(), description.as_bytes(), opts),
-        (format!("binaries/{}/{id}.so", platform(version)), &lib, bin_opts),
+        (
+            format!("binaries/{}/{id}.so", platform(version)),
+            &lib,
+            bin_opts,
+        ),
         ("resources/case.toml".into(), scene.text.as_bytes(), opts),
         ("documentation/index.html".into(), docs.as_bytes(), opts),
     ];
