@@ -22,6 +22,9 @@ Usage: check_fmu.py COMMAND FMU [ARGS]
   errors FMU                   a value out of range, a set of an output and a wrong
                                communication point are refused with a message through the
                                logger, and the instance keeps working.
+  cost FMU N K                 a benchmark, not a check: seconds of initialisation, and
+                               the median seconds of N doSteps of K internal steps each,
+                               per doStep and per internal step.
   memory FMU K                 K instantiate/initialise/step/terminate/free cycles: prints
                                the resident memory after each; fails if it grows by more
                                than 30 MB after the first three.
@@ -358,6 +361,40 @@ def cmd_errors(path):
     print(json.dumps({"refused": messages}))
 
 
+def cmd_cost(path, n, k):
+    import time
+
+    md, _ = describe(path)
+    unzip = extract(path)
+    dt = float(md.coSimulation.fixedInternalStepSize or 0) or float(
+        next(v.start for v in md.modelVariables if v.name == "dt")
+    )
+    t0 = time.perf_counter()
+    r = Runner(unzip, md, "cost")
+    init = time.perf_counter() - t0
+    secs, inside = [], []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        r.step(k * dt)
+        secs.append(time.perf_counter() - t0)
+        inside.append(r.get(["step_seconds"])[0])
+    r.close()
+    shutil.rmtree(unzip, ignore_errors=True)
+    med = float(np.median(secs))
+    print(
+        json.dumps(
+            {
+                "init_seconds": init,
+                "substeps_per_do_step": k,
+                "median_do_step_seconds": med,
+                "mean_do_step_seconds": float(np.mean(secs)),
+                "median_seconds_per_substep": med / k,
+                "median_step_seconds_output": float(np.median(inside)),
+            }
+        )
+    )
+
+
 def rss_mb():
     with open("/proc/self/statm") as f:
         pages = int(f.read().split()[1])
@@ -404,6 +441,8 @@ def main():
         cmd_rollback(path, int(args[0]))
     elif cmd == "errors":
         cmd_errors(path)
+    elif cmd == "cost":
+        cmd_cost(path, int(args[0]), int(args[1]))
     elif cmd == "memory":
         cmd_memory(path, int(args[0]))
     else:

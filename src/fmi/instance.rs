@@ -468,16 +468,21 @@ impl Instance {
         }
         let target = t + h - self.start_time;
         let t0 = Instant::now();
+        let (kinds, probe) = self.output_kinds();
         let pool = self.pool.as_ref().expect("stepping has threads");
         let model = self.model.as_mut().expect("stepping has a model");
-        let result = pool.install(|| match model {
-            Model::Two(s) => s.advance(&changes, target),
-            Model::Three(s) => s.advance(&changes, target),
-        });
-        let substeps = result.clone()?;
-        let seconds = t0.elapsed().as_secs_f64();
+        // One hand-off to the instance's threads: the steps, then the outputs.
+        let (substeps, values) = pool.install(|| match model {
+            Model::Two(s) => s
+                .advance(&changes, target)
+                .map(|n| (n, s.observe(&kinds, &probe))),
+            Model::Three(s) => s
+                .advance(&changes, target)
+                .map(|n| (n, s.observe(&kinds, &probe))),
+        })?;
         self.values[0] = t + h;
-        self.observe();
+        self.store_outputs(values);
+        let seconds = t0.elapsed().as_secs_f64();
         self.set_output(Output::Substeps, substeps as f64);
         self.set_output(Output::StepSeconds, seconds);
         Ok(Stepped { substeps, seconds })
@@ -499,11 +504,17 @@ impl Instance {
         }
     }
 
+    /// The outputs' kinds and the probe point.
+    fn output_kinds(&self) -> (Vec<Output>, Vec<f64>) {
+        let kinds = self.outputs.iter().map(|(_, o)| *o).collect();
+        let d = self.vars.dimension;
+        let probe = (0..d).map(|k| self.value_of(Role::Probe(k))).collect();
+        (kinds, probe)
+    }
+
     /// Compute the outputs of the current state.
     fn observe(&mut self) {
-        let kinds: Vec<Output> = self.outputs.iter().map(|(_, o)| *o).collect();
-        let d = self.vars.dimension;
-        let probe: Vec<f64> = (0..d).map(|k| self.value_of(Role::Probe(k))).collect();
+        let (kinds, probe) = self.output_kinds();
         let (Some(model), Some(pool)) = (self.model.as_mut(), self.pool.as_ref()) else {
             return;
         };
@@ -511,6 +522,11 @@ impl Instance {
             Model::Two(s) => s.observe(&kinds, &probe),
             Model::Three(s) => s.observe(&kinds, &probe),
         });
+        self.store_outputs(values);
+    }
+
+    /// Keep the outputs [`Sim::observe`] computed (all but the instance's own).
+    fn store_outputs(&mut self, values: Vec<f64>) {
         for ((i, o), v) in self.outputs.iter().zip(values) {
             if !matches!(o, Output::Substeps | Output::StepSeconds) {
                 self.values[*i] = v;
