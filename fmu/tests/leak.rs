@@ -55,7 +55,8 @@ fn resources() -> (PathBuf, CString) {
     (dir, CString::new(token(&scene.text, &vars)).unwrap())
 }
 
-unsafe fn cycle3(resources: &CString, token: &CString, radius_input: u32) {
+/// One FMI 3.0 cycle; returns the bytes live while the instance runs (with a saved state).
+unsafe fn cycle3(resources: &CString, token: &CString, radius_input: u32) -> isize {
     let name = c"leak3";
     let inst = fmi3::fmi3InstantiateCoSimulation(
         name.as_ptr(),
@@ -106,6 +107,7 @@ unsafe fn cycle3(resources: &CString, token: &CString, radius_input: u32) {
         &mut back,
     ));
     ok(fmi3::fmi3SetFMUState(inst, back));
+    let running = LIVE.load(Ordering::SeqCst);
     ok(fmi3::fmi3FreeFMUState(inst, &mut back));
     ok(fmi3::fmi3FreeFMUState(inst, &mut state));
     // A refused call leaves nothing behind either.
@@ -124,6 +126,7 @@ unsafe fn cycle3(resources: &CString, token: &CString, radius_input: u32) {
     ));
     ok(fmi3::fmi3Terminate(inst));
     fmi3::fmi3FreeInstance(inst);
+    running
 }
 
 unsafe fn cycle2(uri: &CString, token: &CString) {
@@ -173,21 +176,27 @@ fn cycles_free_everything() {
     };
     let radius_input = vars.reference("input.radius").unwrap();
     let mut live = Vec::new();
+    let mut running = 0;
     for _ in 0..10 {
         unsafe {
-            cycle3(&path, &token, radius_input);
+            running = cycle3(&path, &token, radius_input);
             cycle2(&uri, &token);
         }
         std::thread::sleep(std::time::Duration::from_millis(300));
         live.push(LIVE.load(Ordering::SeqCst));
     }
     let _ = std::fs::remove_dir_all(&dir);
-    eprintln!("live bytes after each cycle: {live:?}");
-    // The first cycles may leave lazily made process-wide tables behind (std's, the
-    // thread pool library's); after them, a cycle leaves nothing.
+    let instance = running - live[9];
+    eprintln!("live bytes after each cycle: {live:?}; an instance with two states: {instance}");
+    // The first cycles leave lazily made process-wide tables behind (std's, the thread
+    // pool's). After them a cycle leaves nothing of its own; the thread pool's work queues
+    // are freed through a process-wide epoch collector that frees some of them a few
+    // cycles later (a few KB that come and go). A leaked instance, state or grid would be
+    // an instance's size per cycle.
     let growth = live[9] - live[2];
+    assert!(instance > 100_000, "an instance takes {instance} bytes");
     assert!(
-        growth.abs() < 4096,
-        "live bytes grew by {growth} over three cycles: {live:?}"
+        growth < instance / 20,
+        "live bytes grew by {growth} over seven cycles (an instance is {instance}): {live:?}"
     );
 }

@@ -12,3 +12,6 @@ pub mod variables;
 pub use instance::{FmiError, Instance, Phase, Saved, Severity, Stepped};
 pub use model_description::FmiVersion;
 pub use variables::{Type, Variables};
+
+#[cfg(test)]
+mod tests;

@@ -431,12 +431,18 @@ mod tests {
     #[test]
     fn toml_forms() {
         let p: Params = toml::from_str(
-            "zeta = 1\nradius = { value = 0.4, min = 0.05, max = 1.0 }\nalpha = -2.5\n",
+            "zeta = 1\nradius = { value = 0.4, min = 0.05, max = 1.0 }\nalpha = -2.5\n\
+             beta = { value = 0.1, unit = \"rad\" }\n",
         )
         .unwrap();
+        assert_eq!(p.def("beta").unwrap().unit.as_deref(), Some("rad"));
+        assert_eq!(p.def("radius").unwrap().unit, None);
         // The `toml` crate hands keys over sorted (no `preserve_order`).
-        assert_eq!(p.names().collect::<Vec<_>>(), ["alpha", "radius", "zeta"]);
-        assert_eq!(p.values(), &[-2.5, 0.4, 1.0]);
+        assert_eq!(
+            p.names().collect::<Vec<_>>(),
+            ["alpha", "beta", "radius", "zeta"]
+        );
+        assert_eq!(p.values(), &[-2.5, 0.1, 0.4, 1.0]);
         assert_eq!(p.range("radius"), Some((Some(0.05), Some(1.0))));
         assert_eq!(p.range("zeta"), Some((None, None)));
         let text = toml::to_string(&p).unwrap();
