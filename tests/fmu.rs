@@ -217,7 +217,8 @@ fn input_moves_the_wall_with_fmpy() {
 }
 
 /// Two instances in one process, stepped in turn, equal each run alone bit for bit; a
-/// rolled-back step repeats bit for bit (also through serialisation).
+/// rolled-back step repeats bit for bit (also through serialisation); bad calls are
+/// refused; a diverging step is a Discard the master recovers from by rolling back.
 #[test]
 fn instances_and_rollback_with_fmpy() {
     if !have_fmpy() {
@@ -228,8 +229,12 @@ fn instances_and_rollback_with_fmpy() {
         let fmu = make_fmu(&dir, version, COARSE);
         let fmu = fmu.to_str().unwrap();
         check(&["interleaved", fmu, "12"]);
+        check(&["threads", fmu, "20"]);
         check(&["rollback", fmu, "5"]);
         check(&["errors", fmu]);
+        // A jump of half a spacing into the fluid diverges within the step (the jump
+        // itself is issue 13's to make stable): Discard, then a rollback goes on.
+        check(&["discard", fmu, "40", "0.01"]);
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -25,6 +25,13 @@ Usage: check_fmu.py COMMAND FMU [ARGS]
   cost FMU N K                 a benchmark, not a check: seconds of initialisation, and
                                the median seconds of N doSteps of K internal steps each,
                                per doStep and per internal step.
+  discard FMU N JUMP           after N communication steps, a wall jump of JUMP into the
+                               fluid makes the solver diverge: doStep returns Discard with
+                               the reason through the logger (FMI 2.0: the Terminated
+                               status), the outputs stay finite, and after SetFMUState to
+                               the state before the jump the FMU steps on.
+  threads FMU N                N communication steps with `threads` = 1 and = 2: the
+                               same outputs bit for bit.
   memory FMU K                 K instantiate/initialise/step/terminate/free cycles: prints
                                the resident memory after each; fails if it grows by more
                                than 30 MB after the first three.
@@ -180,7 +187,7 @@ def cmd_moving(path, param, v0, v1, t0, t1, stop):
 class Runner:
     """One instance of the FMU through FMPy's low-level classes (either version)."""
 
-    def __init__(self, unzip, md, name):
+    def __init__(self, unzip, md, name, threads=None):
         self.md = md
         self.v3 = md.fmiVersion.startswith("3")
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -193,6 +200,8 @@ class Runner:
             )
             self.fmu.instantiate()
             self.fmu.enterInitializationMode(startTime=0.0)
+            if threads is not None:
+                self.fmu.setInt32([self.vr["threads"]], [threads])
         else:
             from fmpy.fmi2 import FMU2Slave
 
@@ -202,6 +211,8 @@ class Runner:
             self.fmu.instantiate()
             self.fmu.setupExperiment(startTime=0.0)
             self.fmu.enterInitializationMode()
+            if threads is not None:
+                self.fmu.setInteger([self.vr["threads"]], [threads])
         self.fmu.exitInitializationMode()
         self.t = 0.0
 
@@ -395,6 +406,67 @@ def cmd_cost(path, n, k):
     )
 
 
+def cmd_discard(path, n, jump):
+    from fmpy.fmi1 import FMICallException
+
+    md, _ = describe(path)
+    unzip = extract(path)
+    h = float(md.defaultExperiment.stepSize)
+    name, start = wall_input(md)
+    outs = compare_outputs(md)
+    r = Runner(unzip, md, "discard")
+    for _ in range(n):
+        r.step(h)
+    t = r.t
+    s = r.save()
+    good = r.get(outs)
+    r.set(name, start - jump)
+    try:
+        r.step(h)
+        fail(f"a jump of {jump} into the fluid did not make the step fail")
+    except FMICallException as e:
+        if "discard" not in str(e).lower():
+            fail(f"the failed step returned {e}, not Discard")
+    after = r.get(outs)
+    if not all(math.isfinite(v) for v in after):
+        fail(f"non-finite outputs after the failed step: {after}")
+    if not r.v3:
+        from fmpy.fmi2 import fmi2Terminated
+
+        if not r.fmu.getBooleanStatus(fmi2Terminated):
+            fail("fmi2Terminated is not set after the failed step")
+    r.restore(s, t)
+    if r.get(outs) != good:
+        fail("SetFMUState did not bring the outputs back")
+    r.set(name, start)
+    for _ in range(3):
+        r.step(h)
+    on = r.get(outs)
+    if not all(math.isfinite(v) for v in on):
+        fail(f"non-finite outputs after the rollback: {on}")
+    r.close()
+    shutil.rmtree(unzip, ignore_errors=True)
+    print(json.dumps({"jump": jump, "discarded": True, "stepped_on_after_rollback": 3}))
+
+
+def cmd_threads(path, n):
+    md, _ = describe(path)
+    unzip = extract(path)
+    h = float(md.defaultExperiment.stepSize)
+    outs = compare_outputs(md)
+    got = {}
+    for threads in (1, 2):
+        r = Runner(unzip, md, f"threads{threads}", threads=threads)
+        for _ in range(n):
+            r.step(h)
+        got[threads] = r.get(outs)
+        r.close()
+    shutil.rmtree(unzip, ignore_errors=True)
+    if got[1] != got[2]:
+        fail(f"1 and 2 threads differ: {got[1]} vs {got[2]}")
+    print(json.dumps({"steps": n, "bit_identical": True}))
+
+
 def rss_mb():
     with open("/proc/self/statm") as f:
         pages = int(f.read().split()[1])
@@ -443,6 +515,10 @@ def main():
         cmd_errors(path)
     elif cmd == "cost":
         cmd_cost(path, int(args[0]), int(args[1]))
+    elif cmd == "discard":
+        cmd_discard(path, int(args[0]), float(args[1]))
+    elif cmd == "threads":
+        cmd_threads(path, int(args[0]))
     elif cmd == "memory":
         cmd_memory(path, int(args[0]))
     else:
