@@ -197,6 +197,21 @@ fn validated_and_hydrostatic_with_fmpy() {
         let h = check(&["hydrostatic", fmu, "3.0", "0.03"]);
         assert!(h["relative_error"].as_f64().unwrap() < 0.03);
     }
+    // A 3D case: three force components and centroid coordinates, `probe.z`.
+    let sphere = dir.join("sphere.fmu");
+    let o = imps()
+        .arg("fmu")
+        .arg(root().join("cases/hydrostatic_sphere.toml"))
+        .arg("-o")
+        .arg(&sphere)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v = check(&["validate", sphere.to_str().unwrap()]);
+    let outputs = v["outputs"].as_array().unwrap();
+    assert!(["force.z", "centroid.z"]
+        .iter()
+        .all(|n| outputs.iter().any(|o| o == n)));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

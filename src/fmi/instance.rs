@@ -196,7 +196,8 @@ impl Drop for Workers {
 /// A saved FMU state: the variables' values and the simulation's state.
 #[derive(Clone)]
 pub struct Saved {
-    time: f64,
+    /// The master's start time (the case's time 0).
+    start_time: f64,
     values: Vec<f64>,
     sim: Option<SavedSim>,
 }
@@ -212,7 +213,7 @@ enum SavedSim {
 struct SavedBytes {
     format: u32,
     token: String,
-    time: f64,
+    start_time: f64,
     values: Vec<f64>,
     sim: Option<Vec<u8>>,
 }
@@ -488,6 +489,14 @@ impl Instance {
         Ok(Stepped { substeps, seconds })
     }
 
+    /// The running wall's value of parameter `name` (none before initialisation ends).
+    pub fn wall_value(&self, name: &str) -> Option<f64> {
+        match self.model.as_ref()? {
+            Model::Two(s) => s.params().get(name),
+            Model::Three(s) => s.params().get(name),
+        }
+    }
+
     /// The master time the solver has reached (`lastSuccessfulTime` after a failed step).
     pub fn solver_time(&self) -> f64 {
         let t = match &self.model {
@@ -541,7 +550,7 @@ impl Instance {
             Model::Three(s) => SavedSim::Three(s.runner.state()),
         });
         Saved {
-            time: self.start_time,
+            start_time: self.start_time,
             values: self.values.clone(),
             sim,
         }
@@ -566,7 +575,7 @@ impl Instance {
             _ => return Err(error("the FMU state does not match this instance's phase")),
         }
         .map_err(|e| error(e.to_string()))?;
-        self.start_time = saved.time;
+        self.start_time = saved.start_time;
         self.values.clone_from(&saved.values);
         Ok(())
     }
@@ -580,7 +589,7 @@ impl Instance {
         let bytes = SavedBytes {
             format: SAVED_FORMAT,
             token: self.token.clone(),
-            time: saved.time,
+            start_time: saved.start_time,
             values: saved.values.clone(),
             sim,
         };
@@ -607,7 +616,7 @@ impl Instance {
             }),
         };
         Ok(Saved {
-            time: b.time,
+            start_time: b.start_time,
             values: b.values,
             sim,
         })

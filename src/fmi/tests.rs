@@ -121,6 +121,8 @@ fn values_are_checked_and_phases_kept() {
     inst.enter_initialization(0.0).unwrap();
     inst.set(dt, Type::Float64, 0.002).unwrap();
     inst.exit_initialization().unwrap();
+    // The run was built with the wall set before initialisation ended.
+    assert_eq!(inst.wall_value("radius"), Some(0.41));
     assert!(err(inst.set(dt, Type::Float64, 0.001))
         .message
         .contains("fixed"));
@@ -130,10 +132,15 @@ fn values_are_checked_and_phases_kept() {
     let stepped = inst.do_step(0.0, 0.01).unwrap();
     assert_eq!(stepped.substeps, 5);
     assert_eq!(inst.get(param, Type::Float64).unwrap(), 0.41);
+    // A change while stepping reaches the wall at the next doStep.
+    inst.set(param, Type::Float64, 0.42).unwrap();
+    assert_eq!(inst.wall_value("radius"), Some(0.41));
+    inst.do_step(0.01, 0.01).unwrap();
+    assert_eq!(inst.wall_value("radius"), Some(0.42));
     let fy = inst.get(force, Type::Float64).unwrap();
     assert!(fy.is_finite());
     inst.terminate().unwrap();
-    assert!(inst.do_step(0.01, 0.01).is_err());
+    assert!(inst.do_step(0.02, 0.01).is_err());
     inst.reset();
     assert_eq!(inst.get(param, Type::Float64).unwrap(), 0.4);
 }
