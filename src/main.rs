@@ -71,8 +71,29 @@ fn failure(e: &RunError) -> ExitCode {
     eprintln!("error: {e}");
     match e {
         RunError::Scene(_) => ExitCode::from(2),
+        // The shell's status of a process a signal ended: 130 (SIGINT), 143 (SIGTERM).
+        RunError::Interrupted { signal, .. } => ExitCode::from((128 + signal.min(&127)) as u8),
         _ => ExitCode::FAILURE,
     }
+}
+
+/// SIGINT and SIGTERM set the returned flag to their number: the run stops at the next step
+/// boundary with every output finished and exits with 128 + the signal. A second signal
+/// ends the process at once.
+fn interrupt_on_signals() -> imps::runner::Interrupt {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let flag = imps::runner::Interrupt::default();
+    let again = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        let registered =
+            signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, again.clone())
+                .and_then(|_| signal_hook::flag::register(sig, again.clone()))
+                .and_then(|_| signal_hook::flag::register_usize(sig, flag.clone(), sig as usize));
+        if let Err(e) = registered {
+            eprintln!("warning: signal {sig} will not stop the run cleanly: {e}");
+        }
+    }
+    flag
 }
 
 #[derive(Parser)]
@@ -427,6 +448,7 @@ fn main() -> ExitCode {
                 out,
                 interval,
                 sinks,
+                interrupt: Some(interrupt_on_signals()),
             };
             match run_case(&scene, opts) {
                 Ok(summary) => {
@@ -492,6 +514,7 @@ fn main() -> ExitCode {
                 out,
                 interval: None,
                 sinks: Progress::of(&scene, steps),
+                interrupt: Some(interrupt_on_signals()),
             };
             print_json(imps::analysis::run_hydrostatic(&scene, opts))
         }
@@ -521,6 +544,7 @@ fn main() -> ExitCode {
                 out: Some(out.clone()),
                 interval: None,
                 sinks: Progress::of(&scene, steps),
+                interrupt: Some(interrupt_on_signals()),
             };
             print_json(
                 imps::analysis::dam_break::run_dam_break(&scene, opts, &datasets)
@@ -553,6 +577,7 @@ fn main() -> ExitCode {
                 lockstep,
                 steps: steps.map(|s| s as usize),
                 interval: interval.map(|s| s as usize),
+                interrupt: Some(interrupt_on_signals()),
             };
             let sinks = match logs.sinks(&scene, Some(&opts.name)) {
                 Ok(s) => s,

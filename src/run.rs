@@ -32,6 +32,8 @@ pub struct RunOptions {
     pub interval: Option<usize>,
     /// Further sinks (a progress bar, a log): they work in either dimension.
     pub sinks: Vec<Box<dyn AnyDimSink>>,
+    /// Stop at the next step boundary once set ([`crate::runner::Runner::set_interrupt`]).
+    pub interrupt: Option<crate::runner::Interrupt>,
 }
 
 /// The result of a run: its summary, the final state, and the time averages when asked.
@@ -132,6 +134,9 @@ pub fn run_runner<const D: usize>(
     }
     if let Some(n) = opts.interval {
         runner.set_interval(n);
+    }
+    if let Some(flag) = opts.interrupt {
+        runner.set_interrupt(flag);
     }
     let stepped = runner.run_steps(r.steps);
     let finished = runner.finish();

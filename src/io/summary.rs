@@ -52,6 +52,10 @@ pub struct Summary {
     /// the steps completed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// The signal that stopped the run (`SIGINT`, `SIGTERM`): it finished its step and
+    /// every output.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub interrupted: Option<String>,
 }
 
 #[derive(Clone, Debug, Default, Serialize, serde::Deserialize)]
@@ -94,6 +98,7 @@ pub struct RunFacts {
     pub precompute: Option<PrecomputeSummary>,
     pub wall_updates: Option<crate::wall_driver::WallUpdateStats>,
     pub error: Option<String>,
+    pub interrupted: Option<String>,
 }
 
 impl Summary {
@@ -143,6 +148,7 @@ impl Summary {
             precompute: facts.precompute,
             wall_updates: facts.wall_updates,
             error: facts.error,
+            interrupted: facts.interrupted,
         }
     }
 }

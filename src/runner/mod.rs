@@ -23,6 +23,8 @@ use crate::scene::{Scene, SceneError};
 use crate::wall_driver::{WallDriver, WallUpdate, WallUpdateStats};
 use std::any::Any;
 use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 #[derive(Debug, thiserror::Error)]
@@ -47,6 +49,21 @@ pub enum RunError {
     Ended(String),
     #[error("cannot advance to t = {0} s: not a finite time")]
     Time(f64),
+    #[error("interrupted by {} at step {step}", signal_name(*.signal))]
+    Interrupted { signal: usize, step: usize },
+}
+
+/// A request to stop at the next step boundary: the number of the signal that asked
+/// (0: none), set from a signal handler (`imps run`, `imps serve`).
+pub type Interrupt = Arc<AtomicUsize>;
+
+/// `SIGINT`, `SIGTERM` or `signal N`.
+pub fn signal_name(signal: usize) -> String {
+    match signal {
+        2 => "SIGINT".into(),
+        15 => "SIGTERM".into(),
+        n => format!("signal {n}"),
+    }
 }
 
 /// What a finished run hands back: its summary and its sinks, whose results a front end
@@ -101,6 +118,9 @@ pub struct Runner<const D: usize> {
     started: Option<Instant>,
     /// What [`Sink::scene`] shows besides the simulation's wall and grid.
     geometry: Geometry<D>,
+    interrupt: Option<Interrupt>,
+    /// The signal that stopped the run.
+    interrupted: Option<usize>,
 }
 
 /// The region to draw the wall in and the corrected model's dummies.
@@ -188,7 +208,36 @@ impl<const D: usize> Runner<D> {
             failure: None,
             step_seconds: 0.0,
             started: None,
+            interrupt: None,
+            interrupted: None,
         }
+    }
+
+    /// Stop at the next step boundary once `flag` is set: [`Runner::step`] (and
+    /// [`Runner::check_interrupt`]) then finish every sink, the summary saying so, and
+    /// return [`RunError::Interrupted`].
+    pub fn set_interrupt(&mut self, flag: Interrupt) {
+        self.interrupt = Some(flag);
+    }
+
+    /// If the interrupt is set: finish every sink (once) and return the error.
+    pub fn check_interrupt(&mut self) -> Result<(), RunError> {
+        let signal = match &self.interrupt {
+            Some(f) => f.load(Ordering::SeqCst),
+            None => 0,
+        };
+        if signal == 0 {
+            return Ok(());
+        }
+        let e = RunError::Interrupted {
+            signal,
+            step: self.sim.step_count(),
+        };
+        if self.ended.is_none() {
+            self.interrupted = Some(signal);
+            self.fail(&e);
+        }
+        Err(e)
     }
 
     /// Add a sink (before the first step).
@@ -382,6 +431,7 @@ impl<const D: usize> Runner<D> {
 
     /// One step: queued changes and the schedule, the step, then the sinks.
     pub fn step(&mut self) -> Result<StepStats, RunError> {
+        self.check_interrupt()?;
         if let Some(summary) = &self.ended {
             let why = summary.error.clone().unwrap_or_else(|| "finished".into());
             return Err(RunError::Ended(why));
@@ -480,6 +530,7 @@ impl<const D: usize> Runner<D> {
                 wall_updates: (self.driver.is_scheduled() || self.driver.stats.updates > 0)
                     .then(|| self.driver.stats.clone()),
                 error: self.failure.clone(),
+                interrupted: self.interrupted.map(signal_name),
             },
         )
     }

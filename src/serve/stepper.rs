@@ -53,6 +53,9 @@ pub struct ServeOptions {
     /// Steps between frames (default: the case's `output.interval`, else
     /// [`DEFAULT_INTERVAL`]).
     pub interval: Option<usize>,
+    /// Stop at the next step boundary once set (a signal): the outputs are finished and
+    /// the session closed.
+    pub interrupt: Option<crate::runner::Interrupt>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -261,6 +264,7 @@ impl Server<'_> {
             if self.steps_left() == Some(0) {
                 return Ok(());
             }
+            runner.check_interrupt()?;
             // Drain what arrived before this boundary.
             while let Ok(cmd) = rx.try_recv() {
                 self.handle(runner, cmd);
@@ -409,6 +413,9 @@ fn serve_dim<const D: usize>(
 ) -> Result<ServeSummary, ServeError> {
     let keys = KeySpace::new(&opts.name).map_err(ServeError::Name)?;
     let mut runner = Runner::<D>::new(scene)?;
+    if let Some(flag) = &opts.interrupt {
+        runner.set_interrupt(flag.clone());
+    }
     let interval = match opts.interval {
         Some(n) => n.max(1),
         None if runner.interval() > 0 => runner.interval(),
