@@ -313,36 +313,45 @@ impl<const D: usize> PointGrid<D> {
             return;
         }
         let reach = (radius * self.inv).ceil() as i64;
-        let k = self.coord(x);
-        let mut lo_k = [0usize; D];
-        let mut span = [0usize; D];
-        for c in 0..D {
-            let a = (k[c] - reach).max(0);
-            let b = (k[c] + reach).min(self.dims[c] as i64 - 1);
-            if b < a {
-                return;
-            }
-            lo_k[c] = a as usize;
-            span[c] = (b - a + 1) as usize;
-        }
-        let total: usize = span.iter().product();
         let r2 = radius * radius;
-        for t in 0..total {
-            let mut rest = t;
-            let mut id = 0;
-            let mut kk = [0usize; D];
-            for c in 0..D {
-                kk[c] = lo_k[c] + rest % span[c];
-                rest /= span[c];
-            }
-            for c in (0..D).rev() {
-                id = id * self.dims[c] + kk[c];
-            }
+        cells_within(&self.dims, &self.coord(x), reach, |id| {
             for p in &self.points[self.cell_start[id]..self.cell_start[id + 1]] {
                 if (p - x).norm_squared() < r2 {
                     f(p);
                 }
             }
+        });
+    }
+}
+
+/// Call `f` with the linear id (last axis slowest) of every cell of a `dims` grid within
+/// `reach` cells of the cell `k` along each axis (`k` may lie outside the grid).
+pub(crate) fn cells_within<const D: usize>(
+    dims: &[usize; D],
+    k: &[i64; D],
+    reach: i64,
+    mut f: impl FnMut(usize),
+) {
+    let mut lo_k = [0usize; D];
+    let mut span = [0usize; D];
+    for c in 0..D {
+        let a = (k[c] - reach).max(0);
+        let b = (k[c] + reach).min(dims[c] as i64 - 1);
+        if b < a {
+            return;
         }
+        lo_k[c] = a as usize;
+        span[c] = (b - a + 1) as usize;
+    }
+    let total: usize = span.iter().product();
+    for t in 0..total {
+        let mut rest = t;
+        let mut kk = [0usize; D];
+        for c in 0..D {
+            kk[c] = lo_k[c] + rest % span[c];
+            rest /= span[c];
+        }
+        let id = (0..D).rev().fold(0, |id, c| id * dims[c] + kk[c]);
+        f(id);
     }
 }

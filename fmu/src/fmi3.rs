@@ -81,6 +81,15 @@ pub unsafe extern "C" fn fmi3InstantiateModelExchange(
     instance_environment: *mut c_void,
     log_message: Option<crate::common::Fmi3Logger>,
 ) -> Instance {
+    co_simulation_only(instance_name, instance_environment, log_message)
+}
+
+/// No instance of another interface type: null, with the reason logged.
+unsafe fn co_simulation_only(
+    instance_name: *const c_char,
+    instance_environment: *mut c_void,
+    log_message: Option<crate::common::Fmi3Logger>,
+) -> Instance {
     let name = str_arg(instance_name).unwrap_or("imps");
     let logger = Logger::V3(log_message, instance_environment);
     log_early(&logger, name, "this FMU supports Co-Simulation only");
@@ -100,10 +109,7 @@ pub unsafe extern "C" fn fmi3InstantiateScheduledExecution(
     _lock_preemption: *mut c_void,
     _unlock_preemption: *mut c_void,
 ) -> Instance {
-    let name = str_arg(instance_name).unwrap_or("imps");
-    let logger = Logger::V3(log_message, instance_environment);
-    log_early(&logger, name, "this FMU supports Co-Simulation only");
-    std::ptr::null_mut()
+    co_simulation_only(instance_name, instance_environment, log_message)
 }
 
 #[no_mangle]

@@ -4,6 +4,7 @@
 
 use super::instance::token;
 use super::variables::{base_units, Causality, Type, Variability, Variable, Variables};
+use crate::io::vtu::xml_escape as esc;
 use std::fmt::Write;
 
 /// The FMI version of an FMU.
@@ -21,22 +22,6 @@ pub struct Description<'a> {
     pub case_text: &'a str,
     /// The case's run: `steps * dt` [s].
     pub stop_time: f64,
-}
-
-/// XML-escape an attribute value.
-fn esc(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            c => out.push(c),
-        }
-    }
-    out
 }
 
 /// A number as an `xs:double` (shortest round-trip form).

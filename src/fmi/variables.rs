@@ -15,6 +15,8 @@
 //!   the particle count, the PPE iterations, substeps and seconds of the last `doStep`,
 //!   and the solver's own time (`docs/fmu.md`).
 
+use crate::geometry::Vector;
+use crate::observables::{gravity, up_direction};
 use crate::scene::{Scene, SceneError};
 
 /// FMI causality.
@@ -153,7 +155,8 @@ impl Variables {
             })
             .collect();
         let s = &setup.settings;
-        let probe = default_probe(&setup.particles.position, &s.gravity, s.spacing);
+        let up = up_direction(&gravity(s));
+        let probe = default_probe(&setup.particles.position, &up, s.spacing);
         let dt = setup.settings.dt;
         let mut list = vec![Variable {
             name: "time".into(),
@@ -390,13 +393,14 @@ pub fn base_units(unit: &str) -> Option<[i32; 4]> {
 }
 
 /// The default probe: the horizontal middle of the fluid's initial extent, half a spacing
-/// below its lowest particle ("vertical" is against gravity, the last axis without it).
+/// below its lowest particle, along the axis nearest the vertical `up` (the one
+/// `surface_height` measures along).
 fn default_probe<const D: usize>(
-    positions: &[crate::geometry::Vector<D>],
-    gravity: &[f64; D],
+    positions: &[Vector<D>],
+    up: &Vector<D>,
     spacing: f64,
 ) -> Vec<f64> {
-    let up = vertical_axis(gravity);
+    let up = up.iamax();
     let mut lo = [f64::INFINITY; D];
     let mut hi = [f64::NEG_INFINITY; D];
     for x in positions {
@@ -417,18 +421,4 @@ fn default_probe<const D: usize>(
             }
         })
         .collect()
-}
-
-/// The axis most opposed to gravity (the last axis when gravity is zero).
-pub fn vertical_axis(gravity: &[f64]) -> usize {
-    let (k, g) = gravity
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
-        .expect("a dimension");
-    if *g == 0.0 {
-        gravity.len() - 1
-    } else {
-        k
-    }
 }

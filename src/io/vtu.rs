@@ -162,7 +162,7 @@ pub fn pvd_text(entries: &[(f64, String)]) -> String {
 }
 
 /// `s` escaped for an XML attribute value.
-fn xml_escape(s: &str) -> String {
+pub(crate) fn xml_escape(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
     for c in s.chars() {
         match c {

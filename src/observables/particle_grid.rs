@@ -4,6 +4,7 @@
 //! neighbour lists to itself).
 
 use crate::geometry::{Aabb, Vector};
+use crate::neighbors::cells_within;
 
 /// Largest number of cells; a box that would need more gets larger cells.
 const MAX_CELLS: usize = 1 << 22;
@@ -105,34 +106,14 @@ impl<const D: usize> ParticleGrid<D> {
         mut f: impl FnMut(usize, f64),
     ) {
         let reach = (radius * self.inv).ceil() as i64;
-        let k = self.coord(x);
-        let mut lo_k = [0usize; D];
-        let mut span = [0usize; D];
-        for c in 0..D {
-            let a = (k[c] - reach).max(0);
-            let b = (k[c] + reach).min(self.dims[c] as i64 - 1);
-            if b < a {
-                return;
-            }
-            lo_k[c] = a as usize;
-            span[c] = (b - a + 1) as usize;
-        }
         let r2 = radius * radius;
-        let total: usize = span.iter().product();
-        for t in 0..total {
-            let mut rest = t;
-            let kk: [usize; D] = std::array::from_fn(|c| {
-                let v = lo_k[c] + rest % span[c];
-                rest /= span[c];
-                v
-            });
-            let id = self.linear(&kk);
+        cells_within(&self.dims, &self.coord(x), reach, |id| {
             for &i in &self.order[self.cell_start[id]..self.cell_start[id + 1]] {
                 let d2 = (pos[i as usize] - x).norm_squared();
                 if d2 < r2 {
                     f(i as usize, d2.sqrt());
                 }
             }
-        }
+        });
     }
 }
