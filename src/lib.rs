@@ -30,6 +30,7 @@ pub mod scene;
 pub mod schedule;
 #[cfg(feature = "serve")]
 pub mod serve;
+pub mod study;
 pub mod wall_driver;
 
 /// Run `$body` with the const `$D` set to a case's dimension `$dim` (2, else 3): the one

@@ -352,12 +352,148 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         library: Option<PathBuf>,
     },
+    /// Show what accuracy costs in time (docs/study.md): run every combination of the
+    /// swept case keys over initial lattices (--starts) and repeats (--repeat), each run a
+    /// process of its own, and write study.csv, study.json and plots into --out; or merge
+    /// the results of emitted jobs (--collect), or write a report of studies (--report).
+    #[command(group(clap::ArgGroup::new("mode").args(["case", "point", "collect", "report"]).required(true)))]
+    Study {
+        /// The case file (TOML) to study.
+        case: Option<PathBuf>,
+        /// Sweep a case key over values, `KEY=V1,V2,...` (any `--set` key; repeatable: every
+        /// combination runs). Keys that change together share one sweep:
+        /// `numerics.spacing:numerics.dt=0.02:0.004,0.01:0.002`.
+        #[arg(long = "sweep", value_name = "KEY=V1,V2,...", value_parser = imps::study::Sweep::parse, requires = "case")]
+        sweep: Vec<imps::study::Sweep>,
+        /// Override a case-file value in every run.
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set, requires = "case")]
+        set: Vec<(String, String)>,
+        /// Runs of each setting (the timing is their median).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        repeat: u64,
+        /// Initial lattice offsets per setting (the spread of the accuracy figures; the
+        /// first is the case's own).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        starts: u64,
+        /// Runs at once on this machine (timings of concurrent runs share its cores).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        jobs: u64,
+        /// Worker threads of each run.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        threads: u64,
+        /// Steps of each run (default: the case's `numerics.steps`).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
+        /// Steps over which the hydrostatic analysis averages pressure.
+        #[arg(long, value_name = "K", default_value_t = 100)]
+        average_last: usize,
+        /// Reference data of the dam-break analysis (default: `data/dambreak/` of the
+        /// source tree imps was built from).
+        #[arg(long, value_name = "DIR")]
+        data: Option<PathBuf>,
+        /// The study directory: plan.json, points/, study.csv, study.json, the plots.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Write one self-contained command per run to FILE (for GNU parallel, a Slurm job
+        /// array, any batch engine) instead of running them; then `--collect DIR`.
+        #[arg(long, value_name = "FILE", requires = "case")]
+        emit_jobs: Option<PathBuf>,
+        /// Run one point K of the study in --out DIR (what --jobs and --emit-jobs run).
+        #[arg(long, value_name = "K", requires = "out")]
+        point: Option<usize>,
+        /// Merge the results in DIR into study.csv, study.json and the plots.
+        #[arg(long, value_name = "DIR")]
+        collect: Option<PathBuf>,
+        /// Write a Markdown report (-o FILE) of these study directories.
+        #[arg(long, value_name = "DIR", num_args = 1.., requires = "output")]
+        report: Vec<PathBuf>,
+        /// The report's file.
+        #[arg(short = 'o', long = "output", value_name = "FILE", requires = "report")]
+        output: Option<PathBuf>,
+        /// Where the report's plots are copied (default: `figures/study/` next to it).
+        #[arg(long, value_name = "DIR", requires = "report")]
+        figures: Option<PathBuf>,
+        /// Markdown put at the head of the report (a hand-written reading).
+        #[arg(long, value_name = "FILE", requires = "report")]
+        preface: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Validate a case file without running it.
     Check {
         case: PathBuf,
         #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
         set: Vec<(String, String)>,
     },
+}
+
+/// This process's command line as a shell command, the program named `imps`.
+fn command_line() -> String {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    std::iter::once("imps".to_string())
+        .chain(args.iter().map(|a| imps::study::shell_quote(a)))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// `imps study --point K --out DIR`: run one point of the plan in DIR, write its result.
+fn study_point(dir: &std::path::Path, k: usize) -> Result<serde_json::Value, String> {
+    let plan = imps::study::Plan::read(dir)?;
+    let r = imps::study::run_point(&plan, k)?;
+    imps::study::point::write_result(dir, &r)?;
+    Ok(serde_json::json!({"point": k, "status": r.status, "error": r.error}))
+}
+
+/// A study: write its plan into `dir` (or resume the same plan found there), then emit
+/// its jobs, or run them `jobs` at a time and collect the results.
+fn run_study(
+    plan: &imps::study::Plan,
+    dir: &std::path::Path,
+    emit: Option<&std::path::Path>,
+    jobs: usize,
+    quiet: bool,
+) -> Result<serde_json::Value, String> {
+    plan.validate()?;
+    if let Ok(old) = imps::study::Plan::read(dir) {
+        let same = |p: &imps::study::Plan| {
+            let mut p = p.clone();
+            p.command.clear();
+            serde_json::to_string(&p).unwrap_or_default()
+        };
+        if same(&old) != same(plan) {
+            return Err(format!(
+                "{} holds another study (its plan.json differs): choose another --out",
+                dir.display()
+            ));
+        }
+    }
+    plan.write(dir)?;
+    let exe = std::env::current_exe().map_err(|e| format!("cannot find this program: {e}"))?;
+    if let Some(file) = emit {
+        let n = imps::study::emit_jobs(plan, &exe, dir, file)?;
+        return Ok(serde_json::json!({
+            "plan": dir.join("plan.json"),
+            "jobs": file,
+            "runs": n,
+            "then": format!("imps study --collect {}", imps::study::shell_quote(&dir.display().to_string())),
+        }));
+    }
+    let bar = indicatif::ProgressBar::new(plan.runs() as u64);
+    if quiet {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} runs (eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let ran = imps::study::run_local(plan, &exe, dir, jobs, &|n, _| bar.set_position(n as u64));
+    bar.finish_and_clear();
+    let collected = imps::study::collect(dir)?;
+    ran?;
+    serde_json::to_value(collected).map_err(|e| e.to_string())
 }
 
 /// Load a case, printing its one-line error and giving exit status 2 when it is invalid.
@@ -692,6 +828,99 @@ fn main() -> ExitCode {
                 find_library(library.as_deref())
                     .and_then(|lib| package(&scene, version, &lib, &output)),
             )
+        }
+        Command::Study {
+            case,
+            sweep,
+            set,
+            repeat,
+            starts,
+            jobs,
+            threads,
+            steps,
+            average_last,
+            data,
+            out,
+            emit_jobs,
+            point,
+            collect,
+            report,
+            output,
+            figures,
+            preface,
+            quiet,
+        } => {
+            let command = command_line();
+            if let Some(k) = point {
+                let dir = out.unwrap_or_default();
+                return print_json(study_point(&dir, k));
+            }
+            if let Some(dir) = collect {
+                return print_json(imps::study::collect(&dir));
+            }
+            if let Some(output) = output {
+                let figures = figures.unwrap_or_else(|| {
+                    output
+                        .parent()
+                        .unwrap_or(std::path::Path::new("."))
+                        .join("figures/study")
+                });
+                let preface = match preface.map(std::fs::read_to_string).transpose() {
+                    Ok(p) => p,
+                    Err(e) => {
+                        eprintln!("error: --preface: {e}");
+                        return ExitCode::from(2);
+                    }
+                };
+                return print_json(imps::study::report::write_report(
+                    &report,
+                    &output,
+                    &figures,
+                    &command,
+                    preface.as_deref(),
+                ));
+            }
+            let (Some(case), Some(out)) = (case, out) else {
+                eprintln!("error: a study needs --out DIR");
+                return ExitCode::from(2);
+            };
+            let scene = match load(&case, &set) {
+                Ok(s) => s,
+                Err(code) => return code,
+            };
+            let plan = imps::study::Plan {
+                case_origin: case.display().to_string(),
+                case_name: scene.name.clone(),
+                case_text: match std::fs::read_to_string(&case) {
+                    Ok(t) => t,
+                    Err(e) => {
+                        eprintln!("error: {}: {e}", case.display());
+                        return ExitCode::from(2);
+                    }
+                },
+                set,
+                sweeps: sweep,
+                repeat: repeat as usize,
+                starts: starts as usize,
+                steps: steps.map(|s| s as usize),
+                threads: threads as usize,
+                average_last,
+                analysis: match scene.case.analysis {
+                    Some(imps::scene::schema::AnalysisName::Hydrostatic) => "hydrostatic",
+                    Some(imps::scene::schema::AnalysisName::DamBreak) => "dam_break",
+                    None => "stability",
+                }
+                .into(),
+                data_dir: data.map(|d| d.display().to_string()),
+                command,
+            };
+            print_json(run_study(
+                &plan,
+                &out,
+                emit_jobs.as_deref(),
+                jobs as usize,
+                quiet,
+            ))
         }
         Command::Check { case, set } => {
             let scene = match load(&case, &set) {

@@ -27,6 +27,20 @@ pub struct CaseFile {
     /// Scheduled wall-parameter changes (needs the `moving_wall` effect).
     #[serde(default)]
     pub schedule: Vec<ParamSchedule>,
+    /// The analysis that judges this case's accuracy (`imps study`, docs/study.md):
+    /// `hydrostatic` or `dam_break`; none: only the run's stability is judged.
+    #[serde(default)]
+    pub analysis: Option<AnalysisName>,
+}
+
+/// A case's own analysis (`analysis = ...`).
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum AnalysisName {
+    /// Pressure at rest against `rho g (y_s - y)` (`imps hydrostatic`).
+    Hydrostatic,
+    /// The surge front against the experiments of `data/dambreak/` (`imps dam-break`).
+    DamBreak,
 }
 
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
