@@ -384,8 +384,10 @@ enum Command {
         /// Steps of each run (default: the case's `numerics.steps`).
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
         steps: Option<u64>,
-        /// Steps over which the hydrostatic analysis averages pressure.
-        #[arg(long, value_name = "K", default_value_t = 100)]
+        /// Steps over which the hydrostatic analysis averages pressure (default: the case's
+        /// `output.average_last`, else 100; sweep `output.average_last` with `numerics.dt`
+        /// to average over equal times).
+        #[arg(long, value_name = "K", default_value_t = 0)]
         average_last: usize,
         /// Reference data of the dam-break analysis (default: `data/dambreak/` of the
         /// source tree imps was built from).

@@ -84,7 +84,8 @@ pub struct Plan {
     pub steps: Option<usize>,
     /// Worker threads of each run.
     pub threads: usize,
-    /// Steps over which the hydrostatic analysis averages pressure.
+    /// Steps over which the hydrostatic analysis averages pressure (0: the case's
+    /// `output.average_last`, else 100).
     pub average_last: usize,
     /// The analysis judging accuracy: `hydrostatic`, `dam_break` or `stability`.
     pub analysis: String,

@@ -232,8 +232,13 @@ pub fn run_point(plan: &Plan, index: usize) -> Result<PointResult, String> {
     let clock = Instant::now();
     let ran = pool.install(|| match plan.analysis.as_str() {
         "hydrostatic" => {
+            // The flag, else the case's `output.average_last` (0 here), else 100 steps.
+            let average_last = match (plan.average_last, scene.case.output.average_last) {
+                (0, 0) => 100,
+                (k, _) => k,
+            };
             let opts = RunOptions {
-                average_last: plan.average_last,
+                average_last,
                 ..opts
             };
             crate::with_dimension!(scene.case.dimension, D => hydrostatic::<D>(&scene, opts, &mut r))
