@@ -4,7 +4,8 @@
 //! time-averaged height) on particles within `re` of the wall and deeper than `re`. Run in
 //! release mode (`cargo test --release`).
 
-use imps::analysis::{hydrostatic_report, HydrostaticReport};
+use imps::analysis::{hydrostatic_report, Averages, HydrostaticReport, SurfaceFit};
+use imps::mps::Simulation;
 use imps::run::{run_dim, RunOptions};
 use imps::scene::Scene;
 use std::path::Path;
@@ -147,7 +148,7 @@ fn tight_case_corrected_model_beats_flat() {
 
 /// The 3D counterpart, sized for the test suite (1000 of the case's steps): both models
 /// stay stable and follow `rho g (z_s - z)` near the wall, the corrected one more closely
-/// (over four initial lattices: 3.2% against 4.9% of `rho g R`, better on each;
+/// (over four initial lattices: 2.7% against 4.9% of `rho g R`, better on each;
 /// `tools/model_spread.sh cases/hydrostatic_sphere.toml --steps 1000`).
 #[test]
 fn sphere_case_is_stable_and_the_corrected_model_beats_flat() {
@@ -186,4 +187,69 @@ fn sphere_case_is_stable_and_the_corrected_model_beats_flat() {
         rms[1],
         rms[0]
     );
+}
+
+/// The free-surface fit on an exact hydrostatic field: the case's initial lattice with
+/// `p = rho g (y_s - y)` for a surface half a spacing above the top particle, given as the
+/// time averages. `(report, analytic y_s, l)`.
+fn synthetic_report<const D: usize>(case: &str) -> (HydrostaticReport, f64, f64) {
+    let scene = Scene::load(
+        Path::new(case),
+        &[("wall.model".to_string(), "flat".to_string())],
+    )
+    .expect("case loads");
+    let setup = scene.build::<D>().expect("case builds");
+    let sim = Simulation::new(setup.settings, setup.wall, None, setup.particles);
+    let s = sim.settings();
+    let (l, rho_g) = (s.spacing, s.density * s.gravity_norm());
+    let height: Vec<f64> = sim.particles().position.iter().map(|x| x[D - 1]).collect();
+    let ys = height.iter().cloned().fold(f64::NEG_INFINITY, f64::max) + 0.5 * l;
+    let pressure: Vec<f64> = height.iter().map(|y| rho_g * (ys - y)).collect();
+    let avg = Averages {
+        pressure: &pressure,
+        height: &height,
+    };
+    (hydrostatic_report(&sim, Some(avg)).0, ys, l)
+}
+
+/// Issue 12: the sphere (`r = 10 l`) has no bulk (farther than `re` from the wall and
+/// deeper than `2 re`), and `y_s` used to stay at the top particle's height, half a
+/// spacing low here (a near-wall error of `l / (2 H)`, 5% of `rho g H`, on an exact
+/// field). The fit falls back to the relaxed set and finds `y_s`; the paper's circle keeps
+/// the bulk fit.
+#[test]
+fn surface_fit_finds_the_surface_on_small_tanks() {
+    for (case, fit, report) in [
+        (
+            "cases/hydrostatic_sphere.toml",
+            SurfaceFit::Relaxed,
+            synthetic_report::<3>("cases/hydrostatic_sphere.toml"),
+        ),
+        (
+            "cases/hydrostatic_circle.toml",
+            SurfaceFit::Bulk,
+            synthetic_report::<2>("cases/hydrostatic_circle.toml"),
+        ),
+    ] {
+        let (r, ys, l) = report;
+        eprintln!(
+            "{case}: fit {} over {} particles, y_s {:.5} (analytic {ys:.5}), near-wall RMS {:.2e}",
+            r.surface_fit.as_str(),
+            r.surface_fit_particles,
+            r.surface_height,
+            r.rms_averaged
+        );
+        assert_eq!(r.surface_fit, fit, "{case}");
+        assert!(r.surface_fit_particles >= 10, "{case}");
+        assert!(
+            (r.surface_height - ys).abs() < 0.05 * l,
+            "{case}: y_s {} against {ys}",
+            r.surface_height
+        );
+        assert!(
+            r.rms_averaged < 1e-3,
+            "{case}: near-wall RMS {}",
+            r.rms_averaged
+        );
+    }
 }

@@ -20,8 +20,9 @@ pub struct Averages<'a> {
 /// Figures of a hydrostatic state.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct HydrostaticReport {
-    /// Free-surface height `y_s` fitted to the bulk: mean of `y_avg + p_avg / (rho g)` over
-    /// particles farther than `re` from the wall and deeper than `2 re`.
+    /// Free-surface height `y_s`: mean of `y_avg + p_avg / (rho g)` over the particles of
+    /// the first rung of the fit's ladder ([`SurfaceFit`]) that holds enough of them;
+    /// on a large tank, the bulk (farther than `re` from the wall, deeper than `2 re`).
     pub surface_height: f64,
     /// Tank depth `H = y_s - y_bottom` (`y_bottom`: lowest wall point under the fluid).
     pub depth: f64,
@@ -35,7 +36,8 @@ pub struct HydrostaticReport {
     pub rms_averaged: f64,
     /// Mean signed error (bias) of the averaged pressure, fraction of `rho g H`.
     pub bias_averaged: f64,
-    /// RMS error of the averaged pressure in the bulk (particles used for `y_s`).
+    /// RMS error of the averaged pressure in the bulk (particles used for `y_s`; 0 when
+    /// the fit fell back to the top particle).
     pub rms_bulk: f64,
     /// Near-wall particles whose nearest neighbour is closer than `0.8 l`.
     pub close_count: usize,
@@ -58,6 +60,103 @@ pub struct HydrostaticReport {
     pub bias_bottom: f64,
     /// Mean correction `C_i` over them (1 for the flat model).
     pub correction_bottom: f64,
+    /// Which rung of the ladder fitted `surface_height`: `"bulk"`, `"relaxed"`, `"deep"`
+    /// or `"top_particle"` ([`SurfaceFit`]).
+    pub surface_fit: SurfaceFit,
+    /// Particles the fit averaged over (0 for `"top_particle"`).
+    pub surface_fit_particles: usize,
+}
+
+/// How the free-surface height `y_s` was fitted. Each rung averages `y_avg + p_avg /
+/// (rho g)` over the particles farther than a wall distance from the wall and deeper than
+/// a depth below `y_s`, starting from the top particle's height and iterating 3 times
+/// (the set depends on `y_s`). The first rung whose set below the top particle holds at
+/// least [`SURFACE_FIT_MIN_PARTICLES`] particles is used (an iteration whose set falls
+/// below that count stops the refinement at the previous estimate), so a small tank (the
+/// sphere of `r = 10 l`, whose bulk is empty) still gets a fitted `y_s`:
+///
+/// | rung | wall distance | depth below `y_s` |
+/// |---|---|---|
+/// | `bulk` | `> re` | `> 2 re` |
+/// | `relaxed` | `> re / 2` | `> re` |
+/// | `deep` | any | `> re` |
+/// | `top_particle` | (no fit: `y_s` is the top particle's height) | |
+///
+/// `relaxed` and `deep` overlap the near-wall set the report measures (within `re` of the
+/// wall, deeper than `re`): `deep` contains it, so the near-wall bias is then partly fitted
+/// away; `relaxed` shares only particles between `re / 2` and `re` from the wall.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SurfaceFit {
+    Bulk,
+    Relaxed,
+    Deep,
+    #[default]
+    TopParticle,
+}
+
+impl SurfaceFit {
+    /// The rungs that fit, in the order tried: `(rung, minimum wall distance, minimum
+    /// depth below y_s)`, lengths in metres for the support radius `re`.
+    fn ladder(re: f64) -> [(SurfaceFit, f64, f64); 3] {
+        [
+            (SurfaceFit::Bulk, re, 2.0 * re),
+            (SurfaceFit::Relaxed, 0.5 * re, re),
+            (SurfaceFit::Deep, f64::NEG_INFINITY, re),
+        ]
+    }
+
+    /// The name written in the report (`"bulk"`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SurfaceFit::Bulk => "bulk",
+            SurfaceFit::Relaxed => "relaxed",
+            SurfaceFit::Deep => "deep",
+            SurfaceFit::TopParticle => "top_particle",
+        }
+    }
+}
+
+/// The fewest particles a rung of [`SurfaceFit`] must hold to fit `y_s`.
+pub const SURFACE_FIT_MIN_PARTICLES: usize = 10;
+
+/// The free-surface fit of [`SurfaceFit`]: `(y_s, rung, particles used)`, from the
+/// particles' wall distances `dist`, heights `y` (selection) and the averaged heights and
+/// pressures `y_av`, `p_av` (fit).
+fn fit_surface(
+    dist: &[f64],
+    y: &[f64],
+    y_av: &[f64],
+    p_av: &[f64],
+    rho_g: f64,
+    re: f64,
+) -> (f64, SurfaceFit, Vec<usize>) {
+    let top = y.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let select = |d_min: f64, depth: f64, ys: f64| -> Vec<usize> {
+        (0..y.len())
+            .filter(|&i| dist[i] > d_min && y[i] < ys - depth)
+            .collect()
+    };
+    let mean = |set: &[usize]| {
+        set.iter().map(|&i| y_av[i] + p_av[i] / rho_g).sum::<f64>() / set.len() as f64
+    };
+    for (fit, d_min, depth) in SurfaceFit::ladder(re) {
+        let mut set = select(d_min, depth, top);
+        if set.len() < SURFACE_FIT_MIN_PARTICLES {
+            continue;
+        }
+        let mut ys = mean(&set);
+        for _ in 1..3 {
+            let next = select(d_min, depth, ys);
+            if next.len() < SURFACE_FIT_MIN_PARTICLES {
+                break;
+            }
+            ys = mean(&next);
+            set = next;
+        }
+        return (ys, fit, set);
+    }
+    (top, SurfaceFit::TopParticle, Vec::new())
 }
 
 /// Pressure figures of the near-wall particles within `radius` of a point (a corner).
@@ -148,21 +247,7 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
     let (p_av, y_av) = heights(sim, avg);
     let dist: Vec<f64> = sim.wall_samples().iter().map(|w| w.distance).collect();
     let y: Vec<f64> = parts.position.iter().map(|x| x[up]).collect();
-    let mut ys = y.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-    let mut bulk = Vec::new();
-    for _ in 0..3 {
-        bulk = (0..n)
-            .filter(|&i| dist[i] > re && y[i] < ys - 2.0 * re)
-            .collect();
-        if bulk.is_empty() {
-            break;
-        }
-        ys = bulk
-            .iter()
-            .map(|&i| y_av[i] + p_av[i] / (rho * g))
-            .sum::<f64>()
-            / bulk.len() as f64;
-    }
+    let (ys, surface_fit, bulk) = fit_surface(&dist, &y, &y_av, p_av, rho * g, re);
     let y_bottom = (0..n)
         .map(|i| y[i] - dist[i].clamp(0.0, re))
         .fold(f64::INFINITY, f64::min);
@@ -226,6 +311,8 @@ pub fn hydrostatic_report<const D: usize, F: ImplicitField<D>>(
         rms_averaged: rms(p_av, &y_av, &near),
         bias_averaged: bias,
         rms_bulk: rms(p_av, &y_av, &bulk),
+        surface_fit,
+        surface_fit_particles: bulk.len(),
         close_count,
         close_fraction: if near.is_empty() {
             0.0

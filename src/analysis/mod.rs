@@ -5,4 +5,6 @@
 pub mod dam_break;
 pub mod hydrostatic;
 
-pub use hydrostatic::{hydrostatic_report, run_hydrostatic, Averages, HydrostaticReport};
+pub use hydrostatic::{
+    hydrostatic_report, run_hydrostatic, Averages, HydrostaticReport, SurfaceFit,
+};
