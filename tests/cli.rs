@@ -436,3 +436,57 @@ fn hydrostatic_writes_the_near_wall_rows_of_its_report() {
     assert!(rows.iter().any(|r| (r[1] - r[2]).abs() > 1e-5));
     assert!(out.join("final.csv").exists() && out.join("summary.json").exists());
 }
+
+/// A PNG's width and height, from its header.
+fn png_size(p: &Path) -> (u32, u32) {
+    let b = std::fs::read(p).unwrap();
+    assert_eq!(&b[1..4], b"PNG", "{} is not a PNG", p.display());
+    let be = |i: usize| u32::from_be_bytes(b[i..i + 4].try_into().unwrap());
+    (be(16), be(20))
+}
+
+/// `imps figures` on a hydrostatic case (a few steps) and on a moving-wall case: the PNGs
+/// and `report.json`. The spatial plots are drawn at equal aspect, so the figure of the
+/// half-filled circle is about twice as wide as a panel is tall.
+#[test]
+fn figures_are_written() {
+    let out = tmp("figures");
+    let o = imps(&[
+        "figures",
+        "cases/hydrostatic_circle_tight.toml",
+        "--set",
+        "numerics.steps=20",
+        "--average-last",
+        "10",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "fig1_dummy_particles.png",
+        "fig2_pressure_field.png",
+        "fig3_near_wall_pressure.png",
+    ] {
+        let (w, h) = png_size(&out.join(f));
+        assert!(w > 0 && h > 0, "{f}");
+    }
+    let (w, h) = png_size(&out.join("fig2_pressure_field.png"));
+    assert!(h < w / 2, "fig2 is {w}x{h}: not at equal aspect");
+    let report = read_json(&out.join("report.json"));
+    assert_eq!(report["corrected"]["surface_fit"], "bulk");
+    let out = tmp("figures-moving");
+    let o = imps(&[
+        "figures",
+        "cases/piston_tank.toml",
+        "--set",
+        "numerics.steps=20",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["moving_wall_snapshots.png", "moving_wall_timeline.png"] {
+        let (w, h) = png_size(&out.join(f));
+        assert!(w > 0 && h > 0, "{f}");
+    }
+    assert!(out.join("report.json").exists());
+}

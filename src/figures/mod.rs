@@ -1,6 +1,9 @@
 //! Figures like the paper's (Kanetsuki & Nakata, Figures 1 to 3), drawn with `plotters`:
 //! the dummy particles before and after relaxation, particles coloured by pressure, and
 //! near-wall pressure against depth with the analytic line, both wall models side by side.
+//! Plots of positions are drawn at equal aspect (`SpatialLayout::chart`, one metre the
+//! same number of pixels along x and y), and every colour-coded one has a colour bar with
+//! its unit (`draw_colour_bar`).
 
 pub mod moving_wall;
 
@@ -12,10 +15,141 @@ use crate::run::{run_dim, RunError, RunOptions};
 use crate::scene::plan::{correction_region, precompute_settings};
 use crate::scene::Scene;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use serde::Serialize;
 use std::path::Path;
 
 type DrawResult<T> = Result<T, Box<dyn std::error::Error>>;
+
+/// A chart with metres on both axes.
+pub(crate) type Chart2d<'a, DB> = ChartContext<
+    'a,
+    DB,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// Ranges containing `x` and `y` (metres) that a plotting area of `pixels` (width,
+/// height) shows at equal aspect, one metre the same number of pixels along both axes:
+/// the range with more pixels per metre is widened about its centre.
+pub(crate) fn equal_aspect_ranges(
+    x: (f64, f64),
+    y: (f64, f64),
+    pixels: (u32, u32),
+) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let (w, h) = (f64::from(pixels.0.max(1)), f64::from(pixels.1.max(1)));
+    let (dx, dy) = ((x.1 - x.0).max(1e-12), (y.1 - y.0).max(1e-12));
+    // Metres per pixel: the larger of the two fits both ranges.
+    let scale = (dx / w).max(dy / h);
+    let widen = |(a, b): (f64, f64), span: f64| {
+        let c = 0.5 * (a + b);
+        (c - 0.5 * span)..(c + 0.5 * span)
+    };
+    (widen(x, scale * w), widen(y, scale * h))
+}
+
+/// The layout of a spatial (x-y) panel: caption font size, margin and label areas, in
+/// pixels.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SpatialLayout {
+    pub caption: u32,
+    pub margin: u32,
+    pub x_label: u32,
+    pub y_label: u32,
+}
+
+impl SpatialLayout {
+    /// The panel height that shows `x` by `y` at equal aspect in a panel `width` pixels
+    /// wide, about (the caption's height is estimated; [`SpatialLayout::chart`] pads the
+    /// ranges for the rest).
+    pub fn height_for(&self, width: u32, x: (f64, f64), y: (f64, f64)) -> u32 {
+        let plot_w = width.saturating_sub(2 * self.margin + self.y_label) as f64;
+        let plot_h = plot_w * (y.1 - y.0) / (x.1 - x.0).max(1e-12);
+        plot_h.ceil() as u32 + 2 * self.margin + self.x_label + self.caption * 3 / 2
+    }
+
+    /// A chart titled `caption` on `area` whose ranges contain `x` and `y` at equal aspect
+    /// ([`equal_aspect_ranges`] on the chart's own plotting area).
+    pub fn chart<'a, DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, plotters::coord::Shift>,
+        caption: &str,
+        x: (f64, f64),
+        y: (f64, f64),
+    ) -> DrawResult<Chart2d<'a, DB>>
+    where
+        DB::ErrorType: 'static,
+    {
+        let m = self.margin;
+        let area = area
+            .clone()
+            .margin(m, m, m, m)
+            .titled(caption, ("sans-serif", self.caption))?;
+        let mut builder = ChartBuilder::on(&area);
+        builder
+            .x_label_area_size(self.x_label)
+            .y_label_area_size(self.y_label);
+        // Building draws nothing: a first chart measures the plotting area.
+        let pixels = builder
+            .build_cartesian_2d(x.0..x.1, y.0..y.1)?
+            .plotting_area()
+            .dim_in_pixel();
+        let (xr, yr) = equal_aspect_ranges(x, y, pixels);
+        Ok(builder.build_cartesian_2d(xr, yr)?)
+    }
+}
+
+/// A vertical colour bar in `column` spanning the pixel rows `rows` (absolute, as a
+/// chart's `plotting_area().get_pixel_range().1`): a gradient strip of `colour` from `lo`
+/// (bottom) to `hi`, tick labels on its right and `label` (the quantity and its unit,
+/// "p [Pa]") above it.
+pub(crate) fn draw_colour_bar<DB: DrawingBackend, C: Color>(
+    column: &DrawingArea<DB, plotters::coord::Shift>,
+    rows: std::ops::Range<i32>,
+    (lo, hi): (f64, f64),
+    colour: impl Fn(f64) -> C,
+    label: &str,
+) -> DrawResult<()>
+where
+    DB::ErrorType: 'static,
+{
+    let hi = if hi > lo { hi } else { lo + 1.0 };
+    let (w, _) = column.dim_in_pixel();
+    let top = column.get_pixel_range().1.start;
+    let (left, strip) = (12, 26);
+    let title =
+        TextStyle::from(("sans-serif", 20).into_font()).pos(Pos::new(HPos::Left, VPos::Bottom));
+    column.draw_text(label, &title, (left, rows.start - top - 8))?;
+    let area = column.clone().shrink(
+        (left, rows.start - top),
+        (w.saturating_sub(left as u32), rows.len() as u32),
+    );
+    let mut chart = ChartBuilder::on(&area)
+        .right_y_label_area_size(w.saturating_sub(left as u32 + strip))
+        .build_cartesian_2d(0.0..1.0, lo..hi)?;
+    let n = 200;
+    chart.draw_series((0..n).map(|k| {
+        let a = lo + (hi - lo) * k as f64 / n as f64;
+        let b = lo + (hi - lo) * (k + 1) as f64 / n as f64;
+        Rectangle::new([(0.0, a), (1.0, b)], colour(0.5 * (a + b)).filled())
+    }))?;
+    // As many decimals as a tick step of about an eighth of the range needs.
+    let decimals = (-((hi - lo) / 8.0).log10().floor()).max(0.0) as usize;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .x_labels(0)
+        .y_labels(8)
+        .set_all_tick_mark_size(6)
+        .y_label_formatter(&|v| format!("{v:.decimals$}"))
+        .label_style(("sans-serif", 16))
+        .draw()?;
+    chart.draw_series(std::iter::once(Rectangle::new(
+        [(0.0, lo), (1.0, hi)],
+        BLACK.stroke_width(1),
+    )))?;
+    Ok(())
+}
 
 /// The series legend of a figure: upper left, framed, on white.
 pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
@@ -36,11 +170,7 @@ where
 
 /// The wall line `f = 0` (segments from [`wall_segments`]) in orange.
 fn draw_wall<DB: DrawingBackend>(
-    chart: &mut ChartContext<
-        '_,
-        DB,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
+    chart: &mut Chart2d<'_, DB>,
     segments: &[[(f64, f64); 2]],
 ) -> DrawResult<()>
 where
@@ -244,15 +374,20 @@ fn wall_segments(wall: &Wall<2>, lo: [f64; 2], hi: [f64; 2], n: usize) -> Vec<[(
     segs
 }
 
+/// Particles coloured by time-averaged pressure, one panel per run at equal aspect, with a
+/// colour bar (Pa) for all of them.
 fn draw_pressure_fields(
     path: &Path,
     wall: &Wall<2>,
     bounds: &crate::geometry::Aabb<2>,
     runs: &[&ModelRun],
 ) -> DrawResult<()> {
-    let root = BitMapBackend::new(path, (1600, 900)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let panels = root.split_evenly((1, runs.len()));
+    let layout = SpatialLayout {
+        caption: 26,
+        margin: 15,
+        x_label: 45,
+        y_label: 60,
+    };
     let hi = runs
         .iter()
         .flat_map(|r| r.pressure_average.iter().cloned())
@@ -263,20 +398,25 @@ fn draw_pressure_fields(
         .flat_map(|r| r.positions.iter().map(|p| p[1]))
         .fold(f64::NEG_INFINITY, f64::max);
     let (y0, y1) = (bounds.min[1] - 0.01, ymax + 0.03);
-    let segs = wall_segments(wall, [x0, y0], [x1, y1], 300);
+    let (panel_w, bar_w) = (800, 130);
+    let height = layout
+        .height_for(panel_w, (x0, x1), (y0, y1))
+        .clamp(400, 1400);
+    let root =
+        BitMapBackend::new(path, (panel_w * runs.len() as u32 + bar_w, height)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (main, column) = root.split_horizontally(panel_w * runs.len() as u32);
+    let panels = main.split_evenly((1, runs.len()));
+    let mut rows = 0..0;
     for (panel, run) in panels.iter().zip(runs) {
-        let mut chart = ChartBuilder::on(panel)
-            .caption(
-                format!(
-                    "{} model: pressure (time-averaged), 0 to {:.0} Pa",
-                    run.label, hi
-                ),
-                ("sans-serif", 26),
-            )
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, y0..y1)?;
+        let mut chart = layout.chart(
+            panel,
+            &format!("{} model: pressure (time-averaged)", run.label),
+            (x0, x1),
+            (y0, y1),
+        )?;
+        let (xr, yr) = (chart.x_range(), chart.y_range());
+        let segs = wall_segments(wall, [xr.start, yr.start], [xr.end, yr.end], 300);
         chart
             .configure_mesh()
             .x_desc("x [m]")
@@ -289,7 +429,15 @@ fn draw_pressure_fields(
                 .map(|(p, v)| Circle::new((p[0], p[1]), 2, pressure_color(*v, 0.0, hi).filled())),
         )?;
         draw_wall(&mut chart, &segs)?;
+        rows = chart.plotting_area().get_pixel_range().1;
     }
+    draw_colour_bar(
+        &column,
+        rows,
+        (0.0, hi),
+        |v| pressure_color(v, 0.0, hi),
+        "p [Pa]",
+    )?;
     root.present()?;
     Ok(())
 }
@@ -382,7 +530,6 @@ fn draw_dummies(
         bottom - 8.0 * l,
         bottom + 4.0 * l,
     );
-    let segs = wall_segments(wall, [x0, y0], [x1, y1], 200);
     let sets: [(&str, Vec<&Vec<Vector<2>>>); 4] = [
         (
             "(a) surface Poisson-disk sampling",
@@ -401,13 +548,17 @@ fn draw_dummies(
             vec![&stages.surface_relaxed, &stages.volume_relaxed],
         ),
     ];
+    let layout = SpatialLayout {
+        caption: 26,
+        margin: 15,
+        x_label: 40,
+        y_label: 60,
+    };
     for (panel, (title, pts)) in panels.iter().zip(sets.iter()) {
-        let mut chart = ChartBuilder::on(panel)
-            .caption(*title, ("sans-serif", 26))
-            .margin(15)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, y0..y1)?;
+        let mut chart = layout.chart(panel, title, (x0, x1), (y0, y1))?;
+        let (xr, yr) = (chart.x_range(), chart.y_range());
+        let (x0, x1, y0, y1) = (xr.start, xr.end, yr.start, yr.end);
+        let segs = wall_segments(wall, [x0, y0], [x1, y1], 200);
         chart
             .configure_mesh()
             .disable_mesh()
@@ -430,4 +581,50 @@ fn draw_dummies(
     }
     root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equal_aspect_ranges_pad_the_shorter_range() {
+        // 0.8 m by 0.4 m on a square area: y is widened to 0.8 m about its centre.
+        let (x, y) = equal_aspect_ranges((-0.4, 0.4), (-0.4, 0.0), (500, 500));
+        assert_eq!(x, -0.4..0.4);
+        assert!((y.start + 0.6).abs() < 1e-12 && (y.end - 0.2).abs() < 1e-12);
+        // A wide area: x is widened.
+        let (x, y) = equal_aspect_ranges((0.0, 1.0), (0.0, 1.0), (400, 200));
+        assert!((x.start + 0.5).abs() < 1e-12 && (x.end - 1.5).abs() < 1e-12);
+        assert_eq!(y, 0.0..1.0);
+    }
+
+    /// A metre is as many pixels along x as along y on a chart of [`SpatialLayout::chart`],
+    /// whatever the panel's shape.
+    #[test]
+    fn spatial_charts_are_drawn_at_equal_aspect() {
+        register_font();
+        let layout = SpatialLayout {
+            caption: 20,
+            margin: 10,
+            x_label: 35,
+            y_label: 50,
+        };
+        for (w, h) in [(600, 300), (400, 900), (800, 800)] {
+            let mut buf = vec![0u8; (w * h * 3) as usize];
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            let chart = layout
+                .chart(&root, "caption", (-0.4, 0.4), (-0.4, 0.03))
+                .unwrap();
+            let (xr, yr) = (chart.x_range(), chart.y_range());
+            assert!(xr.start <= -0.4 && xr.end >= 0.4 && yr.start <= -0.4 && yr.end >= 0.03);
+            let a = chart.backend_coord(&(0.0, 0.0));
+            let b = chart.backend_coord(&(0.3, 0.3));
+            let (px, py) = ((b.0 - a.0) as f64, (a.1 - b.1) as f64);
+            assert!(
+                (px - py).abs() <= 2.0,
+                "{w}x{h}: 0.3 m is {px} px along x, {py} px along y"
+            );
+        }
+    }
 }

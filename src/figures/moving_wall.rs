@@ -2,7 +2,10 @@
 //! grid at three times of the schedule, and a timeline of the scheduled parameters with the
 //! partial recomputes of `C_m` (when, how many nodes, how long).
 
-use super::{draw_wall, pressure_color, register_font, wall_segments, DrawResult};
+use super::{
+    draw_colour_bar, draw_wall, pressure_color, register_font, wall_segments, DrawResult,
+    SpatialLayout,
+};
 use crate::geometry::{Aabb, Wall};
 use crate::io::summary::Summary;
 use crate::io::{Frame, Sink, SinkResult, StepView};
@@ -139,11 +142,16 @@ pub fn moving_wall_figures(
     Ok(report)
 }
 
-/// Pressure (top row) and `C` of the grid (bottom row) at each snapshot.
+/// Pressure (top row) and `C` of the grid (bottom row) at each snapshot, at equal aspect,
+/// with a colour bar per row (Pa; `C` is dimensionless).
 fn draw_snapshots(path: &Path, bounds: &Aabb<2>, shots: &[Snapshot]) -> DrawResult<()> {
-    let root = BitMapBackend::new(path, (600 * shots.len() as u32, 900)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let cells = root.split_evenly((2, shots.len()));
+    let layout = SpatialLayout {
+        caption: 20,
+        margin: 10,
+        x_label: 35,
+        y_label: 50,
+    };
+    let (c_lo, c_hi) = (0.9, 1.3);
     let hi = shots
         .iter()
         .flat_map(|s| s.particles.iter().map(|p| p.2))
@@ -154,20 +162,31 @@ fn draw_snapshots(path: &Path, bounds: &Aabb<2>, shots: &[Snapshot]) -> DrawResu
         .fold(bounds.min[1], f64::max);
     let (x0, x1) = (bounds.min[0], bounds.max[0]);
     let (y0, y1) = (bounds.min[1], (ymax + 0.05).min(bounds.max[1]));
+    let (cell_w, bar_w) = (600, 130);
+    let cell_h = layout
+        .height_for(cell_w, (x0, x1), (y0, y1))
+        .clamp(200, 900);
+    let n = shots.len() as u32;
+    let root = BitMapBackend::new(path, (cell_w * n + bar_w, 2 * cell_h)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (main, column) = root.split_horizontally(cell_w * n);
+    let cells = main.split_evenly((2, shots.len()));
+    let mut rows = [0..0, 0..0];
     for (col, shot) in shots.iter().enumerate() {
-        let segs = wall_segments(&shot.wall, [x0, y0], [x1, y1], 300);
-        for row in 0..2 {
+        for (row, span) in rows.iter_mut().enumerate() {
             let caption = if row == 0 {
-                format!("t = {:.2} s: pressure, 0 to {:.0} Pa", shot.time, hi)
+                format!("t = {:.2} s: pressure", shot.time)
             } else {
-                format!("t = {:.2} s: C on the grid (blue 0.9, red 1.3)", shot.time)
+                format!("t = {:.2} s: C on the grid (dimensionless)", shot.time)
             };
-            let mut chart = ChartBuilder::on(&cells[row * shots.len() + col])
-                .caption(caption, ("sans-serif", 20))
-                .margin(10)
-                .x_label_area_size(35)
-                .y_label_area_size(50)
-                .build_cartesian_2d(x0..x1, y0..y1)?;
+            let mut chart = layout.chart(
+                &cells[row * shots.len() + col],
+                &caption,
+                (x0, x1),
+                (y0, y1),
+            )?;
+            let (xr, yr) = (chart.x_range(), chart.y_range());
+            let segs = wall_segments(&shot.wall, [xr.start, yr.start], [xr.end, yr.end], 300);
             chart
                 .configure_mesh()
                 .x_desc("x [m]")
@@ -179,12 +198,27 @@ fn draw_snapshots(path: &Path, bounds: &Aabb<2>, shots: &[Snapshot]) -> DrawResu
                 }))?;
             } else {
                 chart.draw_series(shot.correction.iter().map(|&(x, y, c)| {
-                    Circle::new((x, y), 1, pressure_color(c, 0.9, 1.3).filled())
+                    Circle::new((x, y), 1, pressure_color(c, c_lo, c_hi).filled())
                 }))?;
             }
             draw_wall(&mut chart, &segs)?;
+            *span = chart.plotting_area().get_pixel_range().1;
         }
     }
+    draw_colour_bar(
+        &column,
+        rows[0].clone(),
+        (0.0, hi),
+        |v| pressure_color(v, 0.0, hi),
+        "p [Pa]",
+    )?;
+    draw_colour_bar(
+        &column,
+        rows[1].clone(),
+        (c_lo, c_hi),
+        |c| pressure_color(c, c_lo, c_hi),
+        "C [-]",
+    )?;
     root.present()?;
     Ok(())
 }
