@@ -36,10 +36,11 @@ study paper-cm-grid cases/hydrostatic_circle.toml --set "$paper_l01" \
   --sweep 'wall.correction.grid_spacing=0.25,0.5,1.0' --starts 3
 study paper-relaxation cases/hydrostatic_circle.toml --set "$paper_l01" \
   --sweep 'wall.correction.surface_iterations:wall.correction.volume_iterations=100:100,1000:1000,3000:3000' --starts 3
-# The PPE: solver and preconditioner at three sizes, then the tolerance.
+# The PPE: solver and preconditioner at three sizes (three repeats for the timing
+# medians), then the tolerance.
 study paper-ppe-solver cases/hydrostatic_circle.toml \
   --sweep 'numerics.ppe.method:numerics.ppe.preconditioner=cg:jacobi,cg:ic0,cholesky:none' \
-  --sweep "$paper_res"
+  --sweep "$paper_res" --repeat 3
 study paper-ppe-tolerance cases/hydrostatic_circle.toml --set "$paper_l01" \
   --sweep 'numerics.ppe.tolerance=1e-6,1e-8,1e-10' --starts 3
 # The time step (the same simulated time and averaging window).

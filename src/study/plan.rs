@@ -140,6 +140,28 @@ impl Plan {
         self.sweeps.iter().flat_map(|s| s.keys.clone()).collect()
     }
 
+    /// The keys that name a combination in a plot's label: of each sweep, its keys in
+    /// order up to the first set whose values tell the sweep's rows apart (`spacing` for
+    /// the zipped `spacing:dt:steps`; `model` and `correction.arrangement` for
+    /// `flat:poisson,corrected:poisson,corrected:uniform_grid`).
+    pub fn label_keys(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for s in &self.sweeps {
+            let mut n = 1;
+            while n < s.keys.len() {
+                let mut rows: Vec<&[String]> = s.values.iter().map(|v| &v[..n]).collect();
+                rows.sort();
+                rows.dedup();
+                if rows.len() == s.values.len() {
+                    break;
+                }
+                n += 1;
+            }
+            out.extend(s.keys[..n].iter().cloned());
+        }
+        out
+    }
+
     /// The swept values of combination `combo`.
     pub fn settings(&self, combo: usize) -> Vec<(String, String)> {
         let mut rest = combo;
@@ -295,6 +317,14 @@ mod tests {
                 ("c".into(), "w".into())
             ]
         );
+        // "b:c=x:y,z:w": b alone tells the rows apart.
+        assert_eq!(plan.label_keys(), vec!["a".to_string(), "b".into()]);
+        let models = Sweep::parse("m:arr=flat:p,corr:p,corr:grid").unwrap();
+        let plan = Plan {
+            sweeps: vec![models],
+            ..plan
+        };
+        assert_eq!(plan.label_keys(), vec!["m".to_string(), "arr".into()]);
     }
 
     #[test]

@@ -6,6 +6,7 @@ use super::table::{convergence, pareto, Combo, Study};
 use crate::figures::{draw_legend, register_font};
 use plotters::coord::ranged1d::SegmentValue;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::{Path, PathBuf};
 
 type DrawResult<T> = Result<T, Box<dyn std::error::Error>>;
@@ -59,7 +60,12 @@ fn tick(v: f64) -> String {
 
 /// Error against milliseconds per step, every combination labelled by its settings, the
 /// Pareto front joined and marked.
-fn draw_error_vs_time(path: &Path, combos: &[Combo], primary: &str) -> DrawResult<()> {
+fn draw_error_vs_time(
+    path: &Path,
+    combos: &[Combo],
+    keys: &[String],
+    primary: &str,
+) -> DrawResult<()> {
     let k = scale(primary);
     let pts: Vec<(f64, f64, &Combo)> = combos
         .iter()
@@ -104,6 +110,7 @@ fn draw_error_vs_time(path: &Path, combos: &[Combo], primary: &str) -> DrawResul
         .draw_series(LineSeries::new(line, RGBColor(214, 39, 40).stroke_width(2)))?
         .label("Pareto front")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(214, 39, 40)));
+    let mid = 0.5 * (x0 + x1);
     for (x, y, c) in &pts {
         let on = front.contains(&c.combo);
         let colour = if on {
@@ -112,10 +119,16 @@ fn draw_error_vs_time(path: &Path, combos: &[Combo], primary: &str) -> DrawResul
             RGBColor(31, 119, 180)
         };
         chart.draw_series(std::iter::once(Circle::new((*x, *y), 6, colour.filled())))?;
+        // Labels run away from the nearer side, so none is cut at the right edge.
+        let side = if *x > mid { HPos::Right } else { HPos::Left };
+        let style = ("sans-serif", 14)
+            .into_font()
+            .color(&BLACK)
+            .pos(Pos::new(side, VPos::Top));
         chart.draw_series(std::iter::once(Text::new(
-            c.label(),
+            format!(" {} ", c.label_with(keys)),
             (*x, *y),
-            ("sans-serif", 13).into_font().color(&BLACK),
+            style,
         )))?;
     }
     draw_legend(&mut chart)?;
@@ -243,14 +256,14 @@ fn rows_height(rows: usize) -> u32 {
 
 /// Stacked bars of the step's phases (median milliseconds per step), one bar per
 /// combination.
-fn draw_phases(path: &Path, combos: &[Combo]) -> DrawResult<()> {
+fn draw_phases(path: &Path, combos: &[Combo], keys: &[String]) -> DrawResult<()> {
     let mut names: Vec<String> = combos
         .iter()
         .flat_map(|c| c.phases.keys().cloned())
         .collect();
     names.sort();
     names.dedup();
-    let labels: Vec<String> = combos.iter().map(|c| c.label()).collect();
+    let labels: Vec<String> = combos.iter().map(|c| c.label_with(keys)).collect();
     let total = combos
         .iter()
         .map(|c| c.phases.values().sum::<f64>() * 1e3)
@@ -262,7 +275,8 @@ fn draw_phases(path: &Path, combos: &[Combo]) -> DrawResult<()> {
         "Where a step's time goes",
         "milliseconds per step (median of repeats)",
         &labels,
-        (0.0, (total * 1.25).max(1e-6)),
+        // Room on the right for the legend, clear of the longest bar.
+        (0.0, (total * 1.6).max(1e-6)),
     )?;
     for (p, name) in names.iter().enumerate() {
         let colour = PALETTE[p % PALETTE.len()];
@@ -304,9 +318,15 @@ fn draw_phases(path: &Path, combos: &[Combo]) -> DrawResult<()> {
 }
 
 /// The error of each combination over its starts: the mean with the range as a bar.
-fn draw_spread(path: &Path, combos: &[Combo], primary: &str, starts: usize) -> DrawResult<()> {
+fn draw_spread(
+    path: &Path,
+    combos: &[Combo],
+    keys: &[String],
+    primary: &str,
+    starts: usize,
+) -> DrawResult<()> {
     let k = scale(primary);
-    let labels: Vec<String> = combos.iter().map(|c| c.label()).collect();
+    let labels: Vec<String> = combos.iter().map(|c| c.label_with(keys)).collect();
     let hi = combos
         .iter()
         .filter_map(|c| c.figure(primary))
@@ -346,7 +366,8 @@ pub fn draw_all(study: &Study, dir: &Path) -> DrawResult<Vec<PathBuf>> {
     }
     let ok: Vec<Combo> = combos.iter().filter(|c| c.ok > 0).cloned().collect();
     let phases = dir.join("phases.png");
-    draw_phases(&phases, &ok)?;
+    let keys = study.plan.label_keys();
+    draw_phases(&phases, &ok, &keys)?;
     written.push(phases);
     if let Some(primary) = study.primary() {
         let with: Vec<Combo> = ok
@@ -356,10 +377,10 @@ pub fn draw_all(study: &Study, dir: &Path) -> DrawResult<Vec<PathBuf>> {
             .collect();
         if !with.is_empty() {
             let p = dir.join("error_vs_time.png");
-            draw_error_vs_time(&p, &with, primary)?;
+            draw_error_vs_time(&p, &with, &keys, primary)?;
             written.push(p);
             let p = dir.join("spread.png");
-            draw_spread(&p, &with, primary, study.plan.starts)?;
+            draw_spread(&p, &with, &keys, primary, study.plan.starts)?;
             written.push(p);
             let p = dir.join("convergence.png");
             if draw_convergence(&p, study, &with, primary)? {

@@ -343,6 +343,20 @@ pub fn write_report(
             m["profile"].as_str().unwrap_or("?"),
             m["date"].as_str().unwrap_or("?"),
         );
+        // The analyses' words, counted: which free-surface fit the runs used, and so on.
+        let mut notes: std::collections::BTreeMap<(&str, &str), usize> = Default::default();
+        for r in &study.results {
+            for (k, v) in &r.notes {
+                *notes.entry((k.as_str(), v.as_str())).or_default() += 1;
+            }
+        }
+        if !notes.is_empty() {
+            let words: Vec<String> = notes
+                .iter()
+                .map(|((k, v), n)| format!("`{k}` = {v} ({n} run(s))"))
+                .collect();
+            let _ = writeln!(md, "Analysis notes: {}.\n", words.join("; "));
+        }
         if !study.missing.is_empty() {
             let _ = writeln!(
                 md,

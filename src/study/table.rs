@@ -88,6 +88,17 @@ impl Combo {
         s.join(" ")
     }
 
+    /// `key=value ...` of the swept keys in `keys` only ([`super::plan::Plan::label_keys`]).
+    pub fn label_with(&self, keys: &[String]) -> String {
+        let s: Vec<String> = self
+            .settings
+            .iter()
+            .filter(|(k, _)| keys.contains(k))
+            .map(|(k, v)| format!("{}={v}", short_key(k)))
+            .collect();
+        s.join(" ")
+    }
+
     /// The spread of accuracy figure `key`.
     pub fn figure(&self, key: &str) -> Option<&Spread> {
         self.accuracy.get(key)
@@ -209,6 +220,8 @@ impl Study {
             .iter()
             .flat_map(|r| r.cost.phases.keys())
             .collect();
+        // The analyses' words (which free-surface fit, why a figure is missing).
+        let notes: BTreeSet<&String> = self.results.iter().flat_map(|r| r.notes.keys()).collect();
         let quote = |s: &str| {
             if s.contains([',', '"', '\n']) {
                 format!("\"{}\"", s.replace('"', "\"\""))
@@ -223,6 +236,7 @@ impl Study {
         head.extend(keys.iter().cloned());
         head.extend(["lattice_offset", "status", "host"].map(String::from));
         head.extend(acc.iter().map(|s| s.to_string()));
+        head.extend(notes.iter().map(|s| s.to_string()));
         head.extend(
             [
                 "stable",
@@ -276,6 +290,11 @@ impl Study {
                     .map(|v| v.to_string())
                     .unwrap_or_default()
             }));
+            row.extend(
+                notes
+                    .iter()
+                    .map(|k| r.notes.get(*k).cloned().unwrap_or_default()),
+            );
             let (s, c) = (&r.stability, &r.cost);
             row.extend([
                 s.stable.to_string(),
