@@ -179,7 +179,7 @@ fn reading(study: &Study, combos: &[Combo], primary: Option<&str>) -> String {
             "- The precomputation is {:.0}-{:.0}% of precomputation plus stepping where it runs (runs of {} steps).",
             lo * 100.0,
             hi * 100.0,
-            ok[0].steps
+            steps_range(combos)
         );
     }
     let failed: Vec<String> = combos
@@ -199,6 +199,16 @@ fn reading(study: &Study, combos: &[Combo], primary: Option<&str>) -> String {
         let _ = writeln!(out, "- Runs that did not finish: {}.", failed.join("; "));
     }
     out
+}
+
+/// The steps of the combinations that ran: `1500`, or `750-3000` when they differ.
+fn steps_range(combos: &[Combo]) -> String {
+    let steps = combos.iter().filter(|c| c.ok > 0).map(|c| c.steps);
+    match (steps.clone().min(), steps.max()) {
+        (Some(a), Some(b)) if a != b => format!("{a}-{b}"),
+        (Some(a), _) => a.to_string(),
+        _ => "0".into(),
+    }
 }
 
 /// The table of one study: a row per combination.
@@ -332,7 +342,7 @@ pub fn write_report(
             study.plan.starts,
             study.plan.repeat,
             study.plan.threads,
-            combos.first().map_or(0, |c| c.steps),
+            steps_range(&combos),
             study.plan.analysis,
             primary.map_or(String::new(), |p| format!(" (errors in {})", unit(p))),
             m["cpu"].as_str().unwrap_or("?"),
