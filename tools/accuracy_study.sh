@@ -2,7 +2,7 @@
 # The studies of docs/accuracy-vs-time.md and the report (docs/study.md). Each study
 # resumes: a study directory that holds results keeps them, and only missing runs run
 # (delete a directory to rerun it). Usage: tools/accuracy_study.sh [JOBS] (default 2).
-# About 40 minutes on a 2-core machine with JOBS=2.
+# About 20 minutes on a 2-core machine with JOBS=2 (19.5 minutes for docs/accuracy-vs-time.md).
 set -euo pipefail
 jobs=${1:-2}
 bin=${IMPS:-target/release/imps}
