@@ -6,6 +6,11 @@
 //! neighbourhood within the kernel's reach) get fresh dummies and fresh values
 //! (Kanetsuki & Nakata, Sec. 2.2 and 3, applied to a sub-box of the grid).
 //!
+//! A change that would move the wall by more than `wall.max_step_displacement` (in `l`)
+//! at the fluid in one step is applied in parts, one per step, each moving it at most that
+//! far ([`WallDriver::limit`]): a jump of a parameter into the fluid becomes a short
+//! motion, so particles are pushed ahead of the wall instead of being overtaken by it.
+//!
 //! A scene whose wall never changes never builds a driver that does any work: with no
 //! schedule and no controller, [`WallDriver::before_step`] returns at once.
 
@@ -37,6 +42,10 @@ pub struct WallUpdateStats {
     pub last_recompute_seconds: f64,
     /// Seconds spent building walls and wall velocities.
     pub update_seconds: f64,
+    /// Steps at which a change was cut to the displacement limit (the rest followed in
+    /// later steps), and the largest wall displacement at the fluid of one step [m].
+    pub limited_steps: usize,
+    pub max_displacement: f64,
 }
 
 /// What one update did.
@@ -66,6 +75,10 @@ pub struct WallDriver {
     /// `(parameter name, motion, initial value)`.
     schedule: Vec<(String, Motion, f64)>,
     recompute: Option<Recompute>,
+    /// The largest wall displacement at the fluid in one step [m].
+    max_step: f64,
+    /// The wall is behind its schedule (a change was cut to the step limit).
+    lagging: bool,
     pub stats: WallUpdateStats,
 }
 
@@ -94,11 +107,94 @@ impl WallDriver {
         Self {
             schedule,
             recompute,
+            max_step: f64::INFINITY,
+            lagging: false,
             stats: WallUpdateStats {
                 grid_nodes,
                 ..Default::default()
             },
         }
+    }
+
+    /// The largest wall displacement at the fluid in one step [m] (default: no limit).
+    pub fn with_max_step(mut self, metres: f64) -> Self {
+        self.max_step = metres;
+        self
+    }
+
+    /// How far `changes` would move the wall at the fluid [m]: the largest change of the
+    /// signed wall distance over the particles within `re` of the wall now, or within
+    /// `re` of (or behind) the changed wall.
+    fn displacement<const D: usize>(
+        sim: &Simulation<D, Wall<D>>,
+        changes: &[(String, f64)],
+    ) -> Result<f64, ParamError> {
+        use rayon::prelude::*;
+        let mut wall = sim.wall().clone();
+        for (name, v) in changes {
+            wall.set_param(name, *v)?;
+        }
+        let s = sim.settings();
+        let (est, tol, re) = (s.distance, 1e-6 * s.spacing, s.re);
+        let old = sim.wall();
+        let d = sim
+            .particles()
+            .position
+            .par_iter()
+            .map(|x| {
+                let (a, _) = wall_distance(old, x, est, tol);
+                let (b, _) = wall_distance(&wall, x, est, tol);
+                let near = a.abs() < re || b < re;
+                if near && a.is_finite() && b.is_finite() {
+                    (b - a).abs()
+                } else {
+                    0.0
+                }
+            })
+            .reduce(|| 0.0, f64::max);
+        Ok(d)
+    }
+
+    /// The part of `changes` to apply at this step boundary: all of it when the wall moves
+    /// at most the step limit at the fluid (`complete` is then true), else each parameter
+    /// moved from its value towards its target by the fraction that keeps the displacement
+    /// within the limit (linear in the parameters; refined twice where the wall's distance
+    /// is not linear in them). The caller keeps the targets and asks again next step.
+    pub fn limit<const D: usize>(
+        &mut self,
+        sim: &Simulation<D, Wall<D>>,
+        changes: &[(String, f64)],
+    ) -> Result<(Vec<(String, f64)>, bool), ParamError> {
+        if !self.max_step.is_finite() || changes.is_empty() {
+            return Ok((changes.to_vec(), true));
+        }
+        let full = Self::displacement(sim, changes)?;
+        // (The slack: a last part computed as exactly the limit is not split again.)
+        if full <= self.max_step * (1.0 + 1e-3) {
+            self.stats.max_displacement = self.stats.max_displacement.max(full);
+            return Ok((changes.to_vec(), true));
+        }
+        let params = sim.wall().params();
+        let part = |s: f64| -> Vec<(String, f64)> {
+            changes
+                .iter()
+                .map(|(n, v)| {
+                    let from = params.get(n).unwrap_or(*v);
+                    (n.clone(), from + s * (v - from))
+                })
+                .collect()
+        };
+        let (mut s, mut d) = (self.max_step / full, self.max_step);
+        for _ in 0..2 {
+            d = Self::displacement(sim, &part(s))?;
+            if d <= 1.05 * self.max_step || d == 0.0 {
+                break;
+            }
+            s *= self.max_step / d;
+        }
+        self.stats.limited_steps += 1;
+        self.stats.max_displacement = self.stats.max_displacement.max(d);
+        Ok((part(s), false))
     }
 
     /// Whether a schedule drives the wall.
@@ -115,18 +211,23 @@ impl WallDriver {
         if self.schedule.is_empty() {
             return Ok(None);
         }
-        let (t0, dt) = (sim.time(), sim.settings().dt);
+        let (t0, dt, lagging) = (sim.time(), sim.settings().dt, self.lagging);
         let t1 = t0 + dt;
         let changes: Vec<(String, f64)> = self
             .schedule
             .iter()
-            .filter(|(_, m, _)| m.moves_after(t0))
+            .filter(|(_, m, _)| lagging || m.moves_after(t0))
             .map(|(name, m, init)| (name.clone(), m.value(t1, *init)))
             .filter(|(name, v)| sim.wall().params().get(name) != Some(*v))
             .collect();
         if changes.is_empty() {
+            self.lagging = false;
             return Ok(None);
         }
+        // A schedule's jump is followed at the displacement limit: the schedule's value is
+        // asked for again at the next step boundary, so the wall catches up.
+        let (changes, complete) = self.limit(sim, &changes)?;
+        self.lagging = !complete;
         self.set_params(sim, &changes, dt).map(Some)
     }
 

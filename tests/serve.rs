@@ -256,9 +256,11 @@ fn free_running_frames_and_parameter_change() {
             break st;
         }
     };
+    // 0.002 m is 0.2 l: four parts of the 0.05 l step limit, the last one completes it.
     let w = &st["wall_updates"];
-    assert_eq!(w["updates"], 1, "{st}");
-    assert_eq!(w["recomputes"], 1, "{st}");
+    assert_eq!(w["updates"], 4, "{st}");
+    assert_eq!(w["limited_steps"], 3, "{st}");
+    assert!(w["recomputes"].as_u64().unwrap() >= 1, "{st}");
     assert!(w["nodes_recomputed"].as_u64().unwrap() > 0, "{st}");
     assert!(st["last_update"]["recompute_seconds"].as_f64().unwrap() > 0.0);
     for key in [
@@ -315,7 +317,8 @@ fn lockstep_advances_exactly_n_steps() {
     let r = query(&s, "imps/lock/step".into(), "1").unwrap();
     assert_eq!(r["step"], 21, "{r}");
     assert_eq!(r["stats"]["params"]["radius"], 0.152);
-    assert_eq!(r["stats"]["wall_updates"]["updates"], 1);
+    // In four steps of the 0.05 l step limit (0.2 l).
+    assert_eq!(r["stats"]["wall_updates"]["updates"], 4);
     let steps: Vec<u64> = frames
         .try_iter()
         .map(|f| meta(&f)["step"].as_u64().unwrap())
@@ -389,8 +392,9 @@ fn bad_input_is_rejected_and_the_run_continues() {
     let q = query(&s, "imps/bad/params".into(), "").unwrap();
     assert_eq!(q["radius"]["value"], 0.15);
     put(&s, "imps/bad/param/radius".into(), "0.153");
-    let r = query(&s, "imps/bad/step".into(), "3").unwrap();
-    assert_eq!(r["step"], 5);
+    // 0.3 l: six steps of the 0.05 l step limit.
+    let r = query(&s, "imps/bad/step".into(), "6").unwrap();
+    assert_eq!(r["step"], 8);
     assert_eq!(r["stats"]["params"]["radius"], 0.153);
     assert_eq!(r["stats"]["rejected"], 14);
     assert!(errors.try_recv().is_err());

@@ -107,4 +107,5 @@ pub(super) fn driver<const D: usize>(
 ) -> WallDriver {
     let plan = precompute.map(|p| (p.settings.clone(), p.calibration.clone()));
     WallDriver::new(sim, setup.schedule.clone(), plan, setup.recompute_tolerance)
+        .with_max_step(setup.max_step_displacement)
 }

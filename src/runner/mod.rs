@@ -391,7 +391,15 @@ impl<const D: usize> Runner<D> {
         self.begin()?;
         let mut made = None;
         if !self.pending.is_empty() {
-            let changes = std::mem::take(&mut self.pending);
+            // A change larger than the wall's step limit is applied in parts: the targets
+            // stay queued until the wall reaches them (WallDriver::limit).
+            let (changes, complete) = self
+                .driver
+                .limit(&self.sim, &self.pending)
+                .map_err(RunError::Wall)?;
+            if complete {
+                self.pending.clear();
+            }
             // With the `moving_wall` effect the change is a motion over the next step (its
             // normal velocity enters the wall terms); without it, a jump.
             let interval = if self.sim.settings().effects.moving_wall {
@@ -403,7 +411,9 @@ impl<const D: usize> Runner<D> {
                 .driver
                 .set_params(&mut self.sim, &changes, interval)
                 .map_err(RunError::Wall)?;
-            self.params_applied += changes.len();
+            if complete {
+                self.params_applied += changes.len();
+            }
             self.wall_update(&u)?;
             made = Some(u);
         }

@@ -41,6 +41,8 @@ pub struct Setup<const D: usize> {
     pub schedule: Vec<(String, crate::schedule::Motion, f64)>,
     /// A wall change recomputes `C_m` where a node's wall distance moved more than this [m].
     pub recompute_tolerance: f64,
+    /// The largest wall displacement of one step [m] (`wall.max_step_displacement` times l).
+    pub max_step_displacement: f64,
     /// The outputs the case file asks for.
     pub output: plan::OutputPlan,
 }
@@ -184,6 +186,13 @@ impl Scene {
                     "needs 0 < d_lo < d_hi < re = {} (in l), got [{lo}, {hi}]",
                     c.numerics.re
                 ),
+            ));
+        }
+        let step = c.wall.max_step_displacement;
+        if !(step.is_finite() && step > 0.0) {
+            return Err(self.error_at(
+                "wall.max_step_displacement",
+                format!("must be a positive number (in l), got {step}"),
             ));
         }
         if !(c.wall.table_min_distance > 0.0 && c.wall.table_min_distance < 1.0) {
@@ -395,6 +404,7 @@ impl Scene {
             .collect();
         Ok(Setup {
             recompute_tolerance: c.wall.correction.recompute_tolerance * l,
+            max_step_displacement: c.wall.max_step_displacement * l,
             output: plan::OutputPlan::of(self),
             settings,
             wall,

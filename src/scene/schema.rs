@@ -279,6 +279,10 @@ pub struct WallSection {
     /// Smallest distance resolved by the flat table, in `l`.
     #[serde(default = "default_table_min")]
     pub table_min_distance: f64,
+    /// The largest distance the wall may move in one step, in `l`: a larger change of its
+    /// parameters is applied over as many steps as it needs (`WallDriver::limit`).
+    #[serde(default = "default_max_step_displacement")]
+    pub max_step_displacement: f64,
     /// Bounding box of the fluid domain, required when neither the wall nor the fluid
     /// regions bound it (an expression wall, for example).
     #[serde(default)]
@@ -304,6 +308,9 @@ fn default_gradient() -> WallGradient {
 }
 fn default_table_min() -> f64 {
     0.2
+}
+fn default_max_step_displacement() -> f64 {
+    0.05
 }
 
 /// Precomputation settings of the corrected model.

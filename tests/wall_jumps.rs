@@ -1,0 +1,162 @@
+//! Wall jumps (issue 13): a parameter change that would move the wall by more than
+//! `wall.max_step_displacement` (0.05 l by default) at the fluid in one step is applied in
+//! parts, one per step (`WallDriver::limit`), so a controller's jump into the fluid pushes
+//! the particles ahead of the wall instead of overtaking them. Without the limit the same
+//! jumps diverge within a few steps, which each test checks too, so it would catch a
+//! limit that stopped working.
+
+use imps::run::{RunError, Runner};
+use imps::scene::Scene;
+use std::path::Path;
+
+fn scene(case: &str, overrides: &[(&str, &str)]) -> Scene {
+    let o: Vec<(String, String)> = overrides
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    Scene::load(Path::new(case), &o).unwrap()
+}
+
+/// What a run with one jump did.
+struct Jumped {
+    /// The error that ended the run early, if any.
+    error: Option<String>,
+    value: f64,
+    escaped: usize,
+    non_finite: usize,
+    max_speed: f64,
+    limited_steps: usize,
+    max_displacement: f64,
+}
+
+/// `before` steps, one `set_params` of `param` to `value` (a controller's put), `after`
+/// steps.
+fn jump(scene: &Scene, param: &str, value: f64, before: usize, after: usize) -> Jumped {
+    let mut runner = Runner::<2>::new(scene).unwrap();
+    let mut error = None;
+    let step = |runner: &mut Runner<2>, n: usize| -> Result<(), RunError> {
+        for _ in 0..n {
+            runner.step()?;
+        }
+        Ok(())
+    };
+    if let Err(e) = step(&mut runner, before) {
+        panic!("the run failed before the jump: {e}");
+    }
+    runner.set_params(&[(param.to_string(), value)]).unwrap();
+    if let Err(e) = step(&mut runner, after) {
+        error = Some(e.to_string());
+    }
+    let s = runner.summary();
+    let w = runner.wall_stats();
+    Jumped {
+        error,
+        value: runner.simulation().wall().params().get(param).unwrap(),
+        escaped: s.escaped,
+        non_finite: s.non_finite,
+        max_speed: s.max_speed,
+        limited_steps: w.limited_steps,
+        max_displacement: w.max_displacement,
+    }
+}
+
+fn check(name: &str, j: &Jumped, target: f64, parts: usize, limit: f64, v_max: f64) {
+    eprintln!(
+        "{name}: {:?}; wall at {:.5}, {} limited steps, largest step {:.2e} m, max speed {:.3} m/s, \
+         escaped {}",
+        j.error, j.value, j.limited_steps, j.max_displacement, j.max_speed, j.escaped
+    );
+    assert!(j.error.is_none(), "{name}: {}", j.error.clone().unwrap());
+    assert_eq!((j.escaped, j.non_finite), (0, 0), "{name}: particles lost");
+    assert!(
+        (j.value - target).abs() < 1e-9,
+        "{name}: the wall is at {}",
+        j.value
+    );
+    // The jump was applied in parts of at most the limit: at least as many as the change of
+    // the parameter needs, a few more where the wall distance changes faster than the
+    // parameter (first-order distance at a rounded corner: 11 parts for 8 on the piston).
+    assert!(
+        j.limited_steps + 1 >= parts && j.limited_steps < 2 * parts,
+        "{name}: {} limited steps for {parts} parts",
+        j.limited_steps
+    );
+    assert!(
+        j.max_displacement <= limit * 1.05,
+        "{name}: a step moved the wall {}",
+        j.max_displacement
+    );
+    // The fluid is pushed, not flung: slower than the fall from the tank's depth.
+    assert!(j.max_speed < v_max, "{name}: max speed {} m/s", j.max_speed);
+}
+
+/// The paper's circle, settled for 300 steps: the radius jumps from 0.4 to 0.39 (one l
+/// into the fluid) in one put; both wall models run on for 200 steps with every particle
+/// inside, the wall reaching 0.39 in 20 parts of 0.05 l.
+#[test]
+fn a_radius_jump_of_one_spacing_into_the_fluid_runs_on() {
+    let case = "cases/hydrostatic_circle.toml";
+    // sqrt(2 g H) for H = 0.4 m.
+    let v_fall = (2.0 * 9.81 * 0.4f64).sqrt();
+    for model in ["flat", "corrected"] {
+        let sc = scene(
+            case,
+            &[
+                ("wall.model", model),
+                ("wall.correction.surface_iterations", "300"),
+                ("wall.correction.volume_iterations", "300"),
+            ],
+        );
+        let j = jump(&sc, "radius", 0.39, 300, 200);
+        check(
+            &format!("circle {model}"),
+            &j,
+            0.39,
+            20,
+            0.05 * 0.01,
+            v_fall,
+        );
+    }
+    // The same put applied at once diverges.
+    let sc = scene(
+        case,
+        &[
+            ("wall.model", "flat"),
+            ("wall.max_step_displacement", "1000"),
+        ],
+    );
+    let j = jump(&sc, "radius", 0.39, 300, 50);
+    assert!(
+        j.error.is_some(),
+        "the unlimited jump ran on: the test shows nothing"
+    );
+}
+
+/// The piston tank (l = 5 mm), settled for 300 steps without its schedule: the piston
+/// jumps 2 mm (0.4 l) into the water in one put; both models run on.
+#[test]
+fn a_two_millimetre_piston_jump_runs_on() {
+    let case = "cases/piston_tank.toml";
+    let v_fall = (2.0 * 9.81 * 0.1f64).sqrt();
+    for model in ["flat", "corrected"] {
+        let sc = scene(case, &[("schedule", "[]"), ("wall.model", model)]);
+        let j = jump(&sc, "piston", 0.002, 300, 200);
+        check(
+            &format!("piston {model}"),
+            &j,
+            0.002,
+            8,
+            0.05 * 0.005,
+            v_fall,
+        );
+    }
+    let sc = scene(
+        case,
+        &[("schedule", "[]"), ("wall.max_step_displacement", "1000")],
+    );
+    let j = jump(&sc, "piston", 0.002, 300, 50);
+    assert!(
+        j.error.is_some(),
+        "the unlimited jump ran on: the test shows nothing"
+    );
+}
