@@ -247,9 +247,17 @@ fn instances_and_rollback_with_fmpy() {
         check(&["threads", fmu, "20"]);
         check(&["rollback", fmu, "5"]);
         check(&["errors", fmu]);
-        // A jump of half a spacing into the fluid diverges within the step (the jump
-        // itself is issue 13's to make stable): Discard, then a rollback goes on.
-        check(&["discard", fmu, "40", "0.01"]);
+    }
+    // A step that diverges: with the wall's step limit lifted, a jump of half a spacing
+    // into the fluid diverges within the step (with the limit it runs on,
+    // tests/wall_jumps.rs): Discard, then a rollback goes on.
+    for version in [3, 2] {
+        let fmu = make_fmu(
+            &dir,
+            version,
+            &["numerics.spacing=0.02", "wall.max_step_displacement=1000"],
+        );
+        check(&["discard", fmu.to_str().unwrap(), "40", "0.01"]);
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
