@@ -69,8 +69,10 @@ impl NeighborList {
         let mut dims = [1usize; D];
         for c in 0..D {
             let span = ((hi[c] - lo[c]) * inv).floor();
-            dims[c] = if span.is_finite() {
-                (span as usize + 1).min(cap)
+            // Compared as floats: a far-away particle's span saturates `as usize`, and the
+            // `+ 1` would wrap to an empty grid.
+            dims[c] = if span.is_finite() && span < cap as f64 {
+                span as usize + 1
             } else {
                 cap
             };
@@ -230,6 +232,37 @@ mod tests {
             assert_eq!(nl.of(i), &brute[..], "particle {i}");
         }
     }
+
+    /// Points far apart (a runaway particle at 1e300, a pair at 1e12): both grids cap
+    /// their cells, neither panics, and the searches stay exact.
+    #[test]
+    fn far_away_points_keep_the_search_exact() {
+        let pos: Vec<Vector<2>> = [
+            (0.0, 0.0),
+            (0.05, 0.0),
+            (1e12, 0.0),
+            (1e12 + 0.05, 0.0),
+            (1e300, 1.0),
+        ]
+        .iter()
+        .map(|&(x, y)| Vector::<2>::new(x, y))
+        .collect();
+        let mut nl = NeighborList::new();
+        nl.build(&pos, 0.1);
+        assert_eq!(nl.of(0), &[1]);
+        assert_eq!(nl.of(2), &[3]);
+        assert!(nl.of(4).is_empty());
+        let grid = PointGrid::new(&pos, 0.1);
+        let mut found = Vec::new();
+        grid.for_each_within(&Vector::<2>::new(1e12 + 0.01, 0.0), 0.1, |p| {
+            found.push(p.x)
+        });
+        found.sort_by(f64::total_cmp);
+        assert_eq!(found, vec![1e12, 1e12 + 0.05]);
+        let mut near0 = 0;
+        grid.for_each_within(&Vector::<2>::new(-0.05, 0.0), 0.1, |_| near0 += 1);
+        assert_eq!(near0, 1);
+    }
 }
 
 /// A static point set hashed into cubic cells, for radius queries from arbitrary points
@@ -259,9 +292,18 @@ impl<const D: usize> PointGrid<D> {
             }
         }
         let inv = 1.0 / cell;
+        // Capped as the neighbour list's grid: a far-away point cannot blow up memory (or
+        // wrap the cell count); coordinates are clamped to the grid, points and queries
+        // alike, which keeps the search exact (clamping is a monotone contraction).
+        let cap = ((8 * points.len()).max(1 << 20) as f64).powf(1.0 / D as f64) as usize;
         let mut dims = [1usize; D];
         for c in 0..D {
-            dims[c] = ((hi[c] - lo[c]) * inv).floor() as usize + 1;
+            let span = ((hi[c] - lo[c]) * inv).floor();
+            dims[c] = if span.is_finite() && span < cap as f64 {
+                span as usize + 1
+            } else {
+                cap
+            };
         }
         let mut grid = Self {
             lo,
@@ -293,7 +335,8 @@ impl<const D: usize> PointGrid<D> {
     fn coord(&self, x: &Vector<D>) -> [i64; D] {
         let mut k = [0i64; D];
         for c in 0..D {
-            k[c] = ((x[c] - self.lo[c]) * self.inv).floor() as i64;
+            let v = ((x[c] - self.lo[c]) * self.inv).floor();
+            k[c] = (v.max(0.0) as i64).min(self.dims[c] as i64 - 1);
         }
         k
     }
