@@ -10,7 +10,7 @@ use imps::io::foxglove::decode_point_cloud;
 use imps::mps::SimState;
 use imps::run::Runner;
 use imps::scene::Scene;
-use imps::serve::stepper::parse_step_count;
+use imps::serve::stepper::{parse_number, parse_step_count};
 use imps::study::plan::Sweep;
 use proptest::prelude::*;
 use std::path::Path;
@@ -188,6 +188,14 @@ proptest! {
     #[test]
     fn step_counts_never_panic(payload in proptest::collection::vec(any::<u8>(), 0..24)) {
         if let Err(e) = parse_step_count(&payload) {
+            prop_assert!(!e.is_empty());
+        }
+    }
+
+    /// The Zenoh parameter put's payload.
+    #[test]
+    fn parameter_payloads_never_panic(payload in proptest::collection::vec(any::<u8>(), 0..24)) {
+        if let Err(e) = parse_number(&payload) {
             prop_assert!(!e.is_empty());
         }
     }

@@ -341,8 +341,8 @@ pub fn parse_step_count(payload: &[u8]) -> Result<usize, String> {
     Ok(n)
 }
 
-/// A number as text (e.g. `0.41`).
-fn parse_number(payload: &[u8]) -> Result<f64, String> {
+/// A parameter put's payload: a number as text (e.g. `0.41`).
+pub fn parse_number(payload: &[u8]) -> Result<f64, String> {
     let s = std::str::from_utf8(payload)
         .map_err(|_| "payload is not UTF-8 text (expected a number as text, e.g. 0.41)")?
         .trim();
