@@ -70,7 +70,7 @@ impl<const D: usize> Sink<D> for Progress {
 fn failure(e: &RunError) -> ExitCode {
     eprintln!("error: {e}");
     match e {
-        RunError::Scene(_) => ExitCode::from(2),
+        RunError::Scene(_) | RunError::Checkpoint(_) => ExitCode::from(2),
         // The shell's status of a process a signal ended: 130 (SIGINT), 143 (SIGTERM).
         RunError::Interrupted { signal, .. } => ExitCode::from((128 + signal.min(&127)) as u8),
         _ => ExitCode::FAILURE,
@@ -227,6 +227,26 @@ enum Command {
         interval: Option<u64>,
         #[command(flatten)]
         logs: LogArgs,
+        #[command(flatten)]
+        checkpoint: CheckpointArgs,
+    },
+    /// Continue a run from a checkpoint written by `imps run --checkpoint-every N`, bit
+    /// for bit as the run would have gone on, to the run's step count (or `--steps`).
+    Resume {
+        /// The checkpoint file.
+        checkpoint_file: PathBuf,
+        /// The run's total number of steps, counted from its start (default: the count
+        /// the checkpointed run was asked for).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
+        /// Write `final.csv`, `summary.json` and `case.toml` into DIR.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// No start banner.
+        #[arg(long, short)]
+        quiet: bool,
+        #[command(flatten)]
+        checkpoint: CheckpointArgs,
     },
     /// Draw a 2D case's figures: for a hydrostatic case the paper's Figures 1-3 with both
     /// wall models; for a case with a `[[schedule]]` the moving wall's snapshots (pressure
@@ -520,6 +540,34 @@ fn print_json<T: serde::Serialize, E: std::fmt::Display>(r: Result<T, E>) -> Exi
     }
 }
 
+/// `--checkpoint-every N [--checkpoint FILE]` (`imps run`, `imps resume`).
+#[derive(clap::Args, Debug)]
+struct CheckpointArgs {
+    /// Write restartable state every N steps (`imps resume` continues from it).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    checkpoint_every: Option<u64>,
+    /// The checkpoint file (default: `checkpoint.imps` in `--out`).
+    #[arg(long, value_name = "FILE", requires = "checkpoint_every")]
+    checkpoint: Option<PathBuf>,
+}
+
+impl CheckpointArgs {
+    /// The plan, or an error when there is no file to write to.
+    fn plan(&self, out: Option<&PathBuf>) -> Result<Option<(usize, PathBuf)>, String> {
+        let Some(every) = self.checkpoint_every else {
+            return Ok(None);
+        };
+        let path = match (&self.checkpoint, out) {
+            (Some(p), _) => p.clone(),
+            (None, Some(dir)) => dir.join("checkpoint.imps"),
+            (None, None) => {
+                return Err("--checkpoint-every needs --checkpoint FILE or --out DIR".into())
+            }
+        };
+        Ok(Some((every as usize, path)))
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
@@ -532,7 +580,15 @@ fn main() -> ExitCode {
             quiet,
             interval,
             logs,
+            checkpoint,
         } => {
+            let checkpoint = match checkpoint.plan(out.as_ref()) {
+                Ok(c) => c,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
             let scene = match load(&case, &set) {
                 Ok(s) => s,
                 Err(code) => return code,
@@ -587,6 +643,7 @@ fn main() -> ExitCode {
                 interval,
                 sinks,
                 interrupt: Some(interrupt_on_signals()),
+                checkpoint,
             };
             match run_case(&scene, opts) {
                 Ok(summary) => {
@@ -600,6 +657,45 @@ fn main() -> ExitCode {
                             summary.ppe_iterations_mean,
                             summary.max_speed,
                             summary.median_speed,
+                            summary.escaped,
+                            summary.non_finite
+                        );
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => failure(&e),
+            }
+        }
+        Command::Resume {
+            checkpoint_file,
+            steps,
+            out,
+            quiet,
+            checkpoint,
+        } => {
+            let checkpoint = match checkpoint.plan(out.as_ref()) {
+                Ok(c) => c,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let opts = RunOptions {
+                steps: steps.map(|s| s as usize),
+                out,
+                interrupt: Some(interrupt_on_signals()),
+                checkpoint,
+                ..RunOptions::default()
+            };
+            match imps::run::resume_case(&checkpoint_file, opts) {
+                Ok(summary) => {
+                    if !quiet {
+                        eprintln!(
+                            "imps: resumed {}: {} particles, {} steps in {:.2} s, escaped {}, non-finite {}",
+                            checkpoint_file.display(),
+                            summary.particles,
+                            summary.steps,
+                            summary.wall_seconds,
                             summary.escaped,
                             summary.non_finite
                         );
@@ -653,6 +749,7 @@ fn main() -> ExitCode {
                 interval: None,
                 sinks: Progress::of(&scene, steps),
                 interrupt: Some(interrupt_on_signals()),
+                checkpoint: None,
             };
             print_json(imps::analysis::run_hydrostatic(&scene, opts))
         }
@@ -683,6 +780,7 @@ fn main() -> ExitCode {
                 interval: None,
                 sinks: Progress::of(&scene, steps),
                 interrupt: Some(interrupt_on_signals()),
+                checkpoint: None,
             };
             print_json(
                 imps::analysis::dam_break::run_dam_break(&scene, opts, &datasets)

@@ -12,9 +12,10 @@ use crate::io::csv::FinalCsv;
 use crate::io::summary::{Summary, SummaryJson};
 use crate::io::{AnyDimSink, Sink};
 use crate::mps::Simulation;
+use crate::runner::checkpoint::{Checkpoint, Checkpointing};
 use crate::scene::plan::OutputPlan;
 use crate::scene::Scene;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Options of one run; each overrides the case's `[output]` when given.
 #[derive(Default)]
@@ -34,6 +35,8 @@ pub struct RunOptions {
     pub sinks: Vec<Box<dyn AnyDimSink>>,
     /// Stop at the next step boundary once set ([`crate::runner::Runner::set_interrupt`]).
     pub interrupt: Option<crate::runner::Interrupt>,
+    /// Write a checkpoint every `N` steps to the file (`imps run --checkpoint-every`).
+    pub checkpoint: Option<(usize, PathBuf)>,
 }
 
 /// The result of a run: its summary, the final state, and the time averages when asked.
@@ -119,6 +122,16 @@ pub fn run_runner<const D: usize>(
 ) -> Result<RunResult<D>, RunError> {
     let r = resolve(scene, &opts);
     let start = runner.simulation().step_count();
+    if let Some((every, path)) = &opts.checkpoint {
+        runner.set_checkpoint(Checkpointing {
+            every: *every,
+            path: path.clone(),
+            origin: scene.origin.clone(),
+            name: scene.name.clone(),
+            case_text: scene.text.clone(),
+            total_steps: start + r.steps,
+        });
+    }
     let average_from = (r.average_last > 0).then(|| start + r.steps - r.average_last);
     for s in extra {
         runner.add_sink(s);
@@ -168,6 +181,29 @@ pub fn run_with<const D: usize>(
     extra: Vec<Box<dyn Sink<D>>>,
 ) -> Result<RunResult<D>, RunError> {
     run_runner(scene, Runner::<D>::new(scene)?, opts, extra)
+}
+
+/// Continue the run of a checkpoint ([`crate::runner::checkpoint`]) to its total step
+/// count, or to `opts.steps` steps from the run's start when given; returns its summary.
+pub fn resume_case(path: &Path, mut opts: RunOptions) -> Result<Summary, RunError> {
+    let bad = RunError::Checkpoint;
+    let c = Checkpoint::read(path).map_err(bad)?;
+    let scene = Scene::parse(&c.case_text, &c.origin, &c.name, &[])?;
+    crate::with_dimension!(scene.case.dimension, D => {
+        let state = crate::mps::SimState::<D>::from_bytes(&c.state)?;
+        let done = state.step;
+        let total = opts.steps.unwrap_or(c.total_steps);
+        if total <= done {
+            return Err(bad(format!(
+                "{} is at step {done}: nothing left to run to step {total}",
+                path.display()
+            )));
+        }
+        opts.steps = Some(total - done);
+        let mut runner = Runner::<D>::new(&scene)?;
+        runner.set_state(state)?;
+        Ok(run_runner(&scene, runner, opts, Vec::new())?.summary)
+    })
 }
 
 /// Build and run a scene of either dimension; returns its summary.

@@ -12,6 +12,7 @@
 //! the error in the summary, so a diverged run leaves its evidence behind.
 
 mod build;
+pub mod checkpoint;
 
 pub use build::{build_simulation, Precomputation};
 
@@ -45,6 +46,8 @@ pub enum RunError {
     },
     #[error("{0}")]
     State(#[from] StateError),
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
     #[error("the run has ended ({0}); no more steps")]
     Ended(String),
     #[error("cannot advance to t = {0} s: not a finite time")]
@@ -121,6 +124,8 @@ pub struct Runner<const D: usize> {
     interrupt: Option<Interrupt>,
     /// The signal that stopped the run.
     interrupted: Option<usize>,
+    /// Where and how often to write restartable state.
+    checkpoint: Option<checkpoint::Checkpointing>,
 }
 
 /// The region to draw the wall in and the corrected model's dummies.
@@ -210,7 +215,26 @@ impl<const D: usize> Runner<D> {
             started: None,
             interrupt: None,
             interrupted: None,
+            checkpoint: None,
         }
+    }
+
+    /// Write a checkpoint ([`checkpoint::Checkpoint`]) after every `plan.every` steps.
+    pub fn set_checkpoint(&mut self, plan: checkpoint::Checkpointing) {
+        self.checkpoint = Some(plan);
+    }
+
+    /// The checkpoint of the current state under `plan`.
+    fn write_checkpoint(&self, plan: &checkpoint::Checkpointing) -> std::io::Result<()> {
+        checkpoint::Checkpoint {
+            format: checkpoint::FORMAT,
+            origin: plan.origin.clone(),
+            name: plan.name.clone(),
+            case_text: plan.case_text.clone(),
+            total_steps: plan.total_steps,
+            state: self.state().to_bytes(),
+        }
+        .write(&plan.path)
     }
 
     /// Stop at the next step boundary once `flag` is set: [`Runner::step`] (and
@@ -478,6 +502,11 @@ impl<const D: usize> Runner<D> {
         }
         if self.interval > 0 && st.step % self.interval == 0 {
             self.frame()?;
+        }
+        if let Some(plan) = &self.checkpoint {
+            if plan.every > 0 && st.step % plan.every == 0 {
+                self.write_checkpoint(plan)?;
+            }
         }
         Ok(st)
     }
