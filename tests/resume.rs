@@ -2,7 +2,7 @@
 //! state atomically, and `imps resume CHECKPOINT` continues the run so that its final state
 //! (`final.csv`: positions, velocities, pressures, number densities, ids) matches the
 //! uninterrupted run bit for bit: the corrected model at rest, and a moving wall whose
-//! schedule is under way at the checkpoint.
+//! schedule is under way at the checkpoint. And a run is the same on one thread and two.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -139,4 +139,38 @@ fn bad_checkpoints_are_refused() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("nothing left to run"));
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The same run on one thread and on two gives the same final state byte for byte (the
+/// corrected model, whose precomputation and step both run in parallel).
+#[test]
+fn one_and_two_threads_give_the_same_result() {
+    let mut files = Vec::new();
+    for threads in ["1", "2"] {
+        let out = tmp(&format!("threads{threads}"));
+        let o = Command::new(env!("CARGO_BIN_EXE_imps"))
+            .args([
+                "run",
+                "cases/hydrostatic_circle.toml",
+                "--quiet",
+                "--steps",
+                "150",
+                "--set",
+                "numerics.spacing=0.02",
+                "--set",
+                "wall.correction.surface_iterations=300",
+                "--set",
+                "wall.correction.volume_iterations=300",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .env("RAYON_NUM_THREADS", threads)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        ok(&o);
+        files.push(std::fs::read(out.join("final.csv")).unwrap());
+        let _ = std::fs::remove_dir_all(out);
+    }
+    assert!(files[0] == files[1], "1 and 2 threads differ");
 }
