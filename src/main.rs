@@ -552,8 +552,9 @@ struct CheckpointArgs {
 }
 
 impl CheckpointArgs {
-    /// The plan, or an error when there is no file to write to.
-    fn plan(&self, out: Option<&PathBuf>) -> Result<Option<(usize, PathBuf)>, String> {
+    /// The plan, or the exit status (2, the error printed) when there is no file to write
+    /// to.
+    fn plan(&self, out: Option<&PathBuf>) -> Result<Option<(usize, PathBuf)>, ExitCode> {
         let Some(every) = self.checkpoint_every else {
             return Ok(None);
         };
@@ -561,7 +562,8 @@ impl CheckpointArgs {
             (Some(p), _) => p.clone(),
             (None, Some(dir)) => dir.join("checkpoint.imps"),
             (None, None) => {
-                return Err("--checkpoint-every needs --checkpoint FILE or --out DIR".into())
+                eprintln!("error: --checkpoint-every needs --checkpoint FILE or --out DIR");
+                return Err(ExitCode::from(2));
             }
         };
         Ok(Some((every as usize, path)))
@@ -584,10 +586,7 @@ fn main() -> ExitCode {
         } => {
             let checkpoint = match checkpoint.plan(out.as_ref()) {
                 Ok(c) => c,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
+                Err(code) => return code,
             };
             let scene = match load(&case, &set) {
                 Ok(s) => s,
@@ -675,10 +674,7 @@ fn main() -> ExitCode {
         } => {
             let checkpoint = match checkpoint.plan(out.as_ref()) {
                 Ok(c) => c,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
+                Err(code) => return code,
             };
             let opts = RunOptions {
                 steps: steps.map(|s| s as usize),

@@ -62,21 +62,7 @@ impl NeighborList {
             }
         }
         let inv = 1.0 / radius;
-        // Cap the grid so a runaway particle cannot blow up memory: coordinates are clamped
-        // to the grid, which keeps pairs within `radius` in adjacent cells (clamping is a
-        // monotone contraction), so the search stays exact, only slower.
-        let cap = ((8 * n).max(1 << 20) as f64).powf(1.0 / D as f64) as usize;
-        let mut dims = [1usize; D];
-        for c in 0..D {
-            let span = ((hi[c] - lo[c]) * inv).floor();
-            // Compared as floats: a far-away particle's span saturates `as usize`, and the
-            // `+ 1` would wrap to an empty grid.
-            dims[c] = if span.is_finite() && span < cap as f64 {
-                span as usize + 1
-            } else {
-                cap
-            };
-        }
+        let dims = capped_dims(&lo, &hi, inv, n);
         let cell_coord = |x: &Vector<D>| -> [usize; D] {
             let mut k = [0usize; D];
             for c in 0..D {
@@ -292,19 +278,8 @@ impl<const D: usize> PointGrid<D> {
             }
         }
         let inv = 1.0 / cell;
-        // Capped as the neighbour list's grid: a far-away point cannot blow up memory (or
-        // wrap the cell count); coordinates are clamped to the grid, points and queries
-        // alike, which keeps the search exact (clamping is a monotone contraction).
-        let cap = ((8 * points.len()).max(1 << 20) as f64).powf(1.0 / D as f64) as usize;
-        let mut dims = [1usize; D];
-        for c in 0..D {
-            let span = ((hi[c] - lo[c]) * inv).floor();
-            dims[c] = if span.is_finite() && span < cap as f64 {
-                span as usize + 1
-            } else {
-                cap
-            };
-        }
+        // Coordinates are clamped to the capped grid, points and queries alike.
+        let dims = capped_dims(&lo, &hi, inv, points.len());
         let mut grid = Self {
             lo,
             inv,
@@ -365,6 +340,23 @@ impl<const D: usize> PointGrid<D> {
             }
         });
     }
+}
+
+/// The cells per axis of a grid of cell size `1 / inv` over `[lo, hi]` for `n` points,
+/// capped so a runaway point cannot blow up memory. Coordinates are then clamped to the
+/// grid, which keeps points within one cell size in adjacent cells (clamping is a monotone
+/// contraction): searches stay exact, only slower. The span is compared as a float: a
+/// far-away point's span saturates `as usize`, and the `+ 1` would wrap to an empty grid.
+fn capped_dims<const D: usize>(lo: &Vector<D>, hi: &Vector<D>, inv: f64, n: usize) -> [usize; D] {
+    let cap = ((8 * n).max(1 << 20) as f64).powf(1.0 / D as f64) as usize;
+    std::array::from_fn(|c| {
+        let span = ((hi[c] - lo[c]) * inv).floor();
+        if span.is_finite() && span < cap as f64 {
+            span as usize + 1
+        } else {
+            cap
+        }
+    })
 }
 
 /// Call `f` with the linear id (last axis slowest) of every cell of a `dims` grid within
