@@ -28,8 +28,7 @@ use imps::analysis::{hydrostatic_report, HydrostaticReport};
 use imps::boundary::FlatWallTable;
 use imps::geometry::{ImplicitField, Vector};
 use imps::kernel::weight;
-use imps::mps::StepError;
-use imps::run::{build_simulation, run_dim, RunError, RunOptions};
+use imps::run::{build_simulation, run_dim, RunOptions};
 use imps::scene::Scene;
 use std::f64::consts::FRAC_1_SQRT_2;
 use std::path::Path;
@@ -219,13 +218,13 @@ fn correction_grid_sees_both_walls_in_the_apex() {
     }
 }
 
-/// The 60-degree variant (`cases/wedge_tank_60.toml`, `dt = 0.001`): the flat model
-/// diverges from the apex on every initial lattice tried (near-wall RMS 63-92% of
-/// `rho g H` after the blow-up, four lattices), the corrected one stays stable (near-wall
-/// RMS 6.2-7.6%, within 2 re of the apex 10.8-13.5%, C there 1.15-1.19). Asserted: the
-/// corrected model is stable and bounded, and the flat one is unstable or less accurate.
+/// The 60-degree variant (`cases/wedge_tank_60.toml`, `dt = 0.001`). Before the corner
+/// terms (docs/method.md "Corners") the flat model diverged from the apex on every initial
+/// lattice tried, the corrected one stayed stable (near-wall RMS 6.2-7.6%). With them
+/// both are stable (default lattice: flat 3.17%, apex 3.74%; corrected 5.63%, apex
+/// 10.8%, C there 1.15). Asserted: both models stable and bounded.
 #[test]
-fn sixty_degree_wedge_corrected_model_stays_stable() {
+fn sixty_degree_wedge_both_models_stay_stable() {
     let case = "cases/wedge_tank_60.toml";
     let c = run_case(case, "corrected", 300);
     let r = &c.report;
@@ -255,28 +254,17 @@ fn sixty_degree_wedge_corrected_model_stays_stable() {
         "C at the apex {}",
         r.correction_bottom
     );
-    // The flat model diverges from the apex (measured: the run stops at step 3845 with
-    // a particle above re/dt); if it completes it must be unstable or less accurate.
-    let opts = RunOptions {
-        average_last: 300,
-        ..RunOptions::default()
-    };
-    match run_dim::<2>(&scene_of(case, "flat"), opts) {
-        Err(RunError::Step(StepError::Diverged { step, .. })) => {
-            eprintln!("flat: diverged at step {step}")
-        }
-        Err(e) => panic!("flat: {e}"),
-        Ok(res) => {
-            let (fr, _) = hydrostatic_report(&res.simulation, res.averages());
-            let s = &res.summary;
-            let unstable = s.escaped > 0 || s.non_finite > 0 || s.median_speed > 0.05 * v_ref;
-            assert!(
-                unstable || fr.rms_averaged > r.rms_averaged,
-                "flat: stable (median speed {} m/s) and as accurate ({:.2}% against {:.2}%)",
-                s.median_speed,
-                100.0 * fr.rms_averaged,
-                100.0 * r.rms_averaged
-            );
-        }
-    }
+    // The flat model, once unstable here, now settles too.
+    let f = run_case(case, "flat", 300);
+    assert_eq!(f.escaped + f.non_finite, 0, "flat: escaped or non-finite");
+    assert!(
+        f.median_speed < 0.05 * v_ref,
+        "flat: median speed {} m/s",
+        f.median_speed
+    );
+    assert!(
+        f.report.rms_averaged < 0.06,
+        "flat: near-wall RMS {:.2}%",
+        100.0 * f.report.rms_averaged
+    );
 }

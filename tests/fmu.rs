@@ -248,14 +248,18 @@ fn instances_and_rollback_with_fmpy() {
         check(&["rollback", fmu, "5"]);
         check(&["errors", fmu]);
     }
-    // A step that diverges: with the wall's step limit lifted, a jump of half a spacing
-    // into the fluid diverges within the step (with the limit it runs on,
-    // tests/wall_jumps.rs): Discard, then a rollback goes on.
+    // A step that diverges: with the wall's step limit lifted and without the step guard,
+    // a jump of half a spacing into the fluid diverges within the step (with the limit it
+    // runs on, tests/wall_jumps.rs): Discard, then a rollback goes on.
     for version in [3, 2] {
         let fmu = make_fmu(
             &dir,
             version,
-            &["numerics.spacing=0.02", "wall.max_step_displacement=1000"],
+            &[
+                "numerics.spacing=0.02",
+                "wall.max_step_displacement=1000",
+                "numerics.guard.enabled=false",
+            ],
         );
         check(&["discard", fmu.to_str().unwrap(), "40", "0.01"]);
     }

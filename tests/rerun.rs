@@ -196,10 +196,12 @@ fn a_3d_run_writes_points_and_a_mesh() {
 fn a_diverged_run_ends_its_recording_with_the_error() {
     let dir = tmp("diverged");
     let rrd = dir.join("d.rrd");
-    // The tight circle with a far too large step diverges within a few steps.
+    // The tight circle with a far too large step diverges within a few steps (without
+    // the step guard, which would retry the steps with a smaller dt).
     let o = Command::new(env!("CARGO_BIN_EXE_imps"))
         .args(["run", "cases/hydrostatic_circle_tight.toml", "-q"])
         .args(["--steps", "200", "--set", "wall.model=flat"])
+        .args(["--set", "numerics.guard.enabled=false"])
         .args([
             "--set",
             "numerics.dt=0.006",

@@ -372,7 +372,7 @@ fn the_3d_time_series_holds_every_frame() {
 }
 
 /// A run that diverges (a step too long for the tight circle, which fails after a few
-/// steps) leaves a valid `.pvd` whose entries all exist, the last one the state the run
+/// steps without the step guard) leaves a valid `.pvd` whose entries all exist, the last one the state the run
 /// stopped in (after the failed step, between two output intervals), as in `final.csv`.
 #[test]
 fn a_failed_run_leaves_a_valid_time_series() {
@@ -387,6 +387,8 @@ fn a_failed_run_leaves_a_valid_time_series() {
         "numerics.dt=0.006",
         "--set",
         "start.settle_steps=0",
+        "--set",
+        "numerics.guard.enabled=false",
         "--set",
         "output.interval=4",
         "--steps",

@@ -1,7 +1,8 @@
 //! Wall jumps (issue 13): a parameter change that would move the wall by more than
 //! `wall.max_step_displacement` (0.05 l by default) at the fluid in one step is applied in
 //! parts, one per step (`WallDriver::limit`), so a controller's jump into the fluid pushes
-//! the particles ahead of the wall instead of overtaking them. Without the limit the same
+//! the particles ahead of the wall instead of overtaking them. Without the limit (and
+//! without the step guard, whose retries with a smaller dt rescue some of them) the same
 //! jumps diverge within a few steps, which each test checks too, so it would catch a
 //! limit that stopped working.
 
@@ -117,12 +118,13 @@ fn a_radius_jump_of_one_spacing_into_the_fluid_runs_on() {
             v_fall,
         );
     }
-    // The same put applied at once diverges.
+    // The same put applied at once diverges (without the step guard, which retries).
     let sc = scene(
         case,
         &[
             ("wall.model", "flat"),
             ("wall.max_step_displacement", "1000"),
+            ("numerics.guard.enabled", "false"),
         ],
     );
     let j = jump(&sc, "radius", 0.39, 300, 50);
@@ -152,7 +154,11 @@ fn a_two_millimetre_piston_jump_runs_on() {
     }
     let sc = scene(
         case,
-        &[("schedule", "[]"), ("wall.max_step_displacement", "1000")],
+        &[
+            ("schedule", "[]"),
+            ("wall.max_step_displacement", "1000"),
+            ("numerics.guard.enabled", "false"),
+        ],
     );
     let j = jump(&sc, "piston", 0.002, 300, 50);
     assert!(

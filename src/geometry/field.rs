@@ -9,6 +9,13 @@ pub trait ImplicitField<const D: usize>: Sync {
     /// Value `f(x)` and gradient `grad f(x)`.
     fn eval(&self, x: &Vector<D>) -> (f64, Vector<D>);
 
+    /// The surfaces within `reach` of `x` that meet at a corner, nearest first, into `out`
+    /// (`geometry::surfaces`); returns false, leaving `out` empty, when the field is one
+    /// surface everywhere (the default).
+    fn corner_surfaces(&self, _x: &Vector<D>, _reach: f64, _out: &mut super::Surfaces<D>) -> bool {
+        false
+    }
+
     /// Value `f(x)` alone.
     fn value(&self, x: &Vector<D>) -> f64 {
         self.eval(x).0

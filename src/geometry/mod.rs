@@ -16,6 +16,7 @@ mod params;
 mod primitives;
 mod shape;
 mod spec;
+mod surfaces;
 mod wall;
 
 #[cfg(test)]
@@ -28,4 +29,5 @@ pub use params::{ParamDef, ParamError, Params};
 pub use primitives::ValueGrad;
 pub use shape::{constant, resolve, SVec, Scalar, Shape};
 pub use spec::{build_wall, build_wall_at, ScalarSpec, ShapeSpec, VecSpec};
+pub use surfaces::{Surfaces, MAX_SURFACES};
 pub use wall::Wall;

@@ -110,7 +110,7 @@ pub enum Shape<const D: usize> {
 }
 
 /// Rotation matrix for `angle` (about the unit `axis` in 3D).
-fn rotation<const D: usize>(angle: f64, axis: Option<Vector<D>>) -> SMatrix<f64, D, D> {
+pub(super) fn rotation<const D: usize>(angle: f64, axis: Option<Vector<D>>) -> SMatrix<f64, D, D> {
     let (s, c) = angle.sin_cos();
     match D {
         2 => SMatrix::from_fn(|i, j| match (i, j) {

@@ -60,4 +60,13 @@ impl<const D: usize> ImplicitField<D> for Wall<D> {
     fn eval(&self, x: &Vector<D>) -> (f64, Vector<D>) {
         self.shape.eval(x, self.params.values())
     }
+
+    fn corner_surfaces(&self, x: &Vector<D>, reach: f64, out: &mut super::Surfaces<D>) -> bool {
+        if !self.shape.has_corners() {
+            return false;
+        }
+        self.shape
+            .corner_surfaces(x, self.params.values(), reach, out);
+        true
+    }
 }

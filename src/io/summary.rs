@@ -45,6 +45,13 @@ pub struct Summary {
     /// Free-surface detection method.
     pub free_surface: String,
     pub precompute: Option<PrecomputeSummary>,
+    /// The step guard's work (`numerics.guard`): attempts rejected and retried with half
+    /// the time step, the steps that needed a retry, and the smallest time step taken.
+    pub guard_retries: usize,
+    pub guard_retried_steps: usize,
+    pub min_dt: f64,
+    /// Particles found behind the wall and moved back in front of it, summed over steps.
+    pub reinserted: usize,
     /// Wall-parameter updates and `C_m` recomputes (scenes with moving walls).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub wall_updates: Option<crate::wall_driver::WallUpdateStats>,
@@ -76,6 +83,10 @@ pub struct StepTally {
     residual_sum: f64,
     residual_max: f64,
     unconverged: usize,
+    retries: usize,
+    retried_steps: usize,
+    min_dt: Option<f64>,
+    reinserted: usize,
 }
 
 impl StepTally {
@@ -86,6 +97,10 @@ impl StepTally {
         self.residual_sum += st.ppe_residual;
         self.residual_max = self.residual_max.max(st.ppe_residual);
         self.unconverged += usize::from(!st.ppe_converged);
+        self.retries += st.retries;
+        self.retried_steps += usize::from(st.retries > 0);
+        self.reinserted += st.reinserted;
+        self.min_dt = Some(self.min_dt.map_or(st.dt, |m| m.min(st.dt)));
     }
 }
 
@@ -146,6 +161,10 @@ impl Summary {
             dt: s.dt,
             free_surface: s.free_surface.name().to_string(),
             precompute: facts.precompute,
+            guard_retries: tally.retries,
+            guard_retried_steps: tally.retried_steps,
+            min_dt: tally.min_dt.unwrap_or(s.dt),
+            reinserted: tally.reinserted,
             wall_updates: facts.wall_updates,
             error: facts.error,
             interrupted: facts.interrupted,

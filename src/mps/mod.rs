@@ -1,5 +1,6 @@
 //! The MPS solver: particle state, settings, and the semi-implicit step.
 
+pub mod guard;
 pub mod models;
 pub mod pairs;
 pub mod settings;
@@ -9,6 +10,7 @@ pub mod timers;
 pub mod wall_cache;
 pub mod wall_terms;
 
+pub use guard::Guard;
 pub use settings::{
     CorrectionTerms, DistanceEstimate, Effects, FreeSurface, Settings, WallGradient, WallLaplacian,
     WallModelKind,

@@ -171,6 +171,8 @@ pub struct Settings<const D: usize> {
     /// Smallest distance of the flat table, as a fraction of `l`.
     pub table_min_distance: f64,
     pub ppe: SolverParams,
+    /// The step guard: retry a failing step with a smaller `dt` (none: fail at once).
+    pub guard: Option<super::Guard>,
 }
 
 impl<const D: usize> Settings<D> {

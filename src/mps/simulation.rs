@@ -7,6 +7,7 @@
 //! 5. pressure gradient with the minimum pressure `phat_i` plus the wall part;
 //! 6. correction `v += dt a`, `x += dt^2 a`.
 
+use super::guard::{self, Cause, Culprit, Guard};
 use super::models::collision::Pairwise;
 use super::models::free_surface::{Distribution, NumberDensity};
 use super::models::viscosity::Laplacian;
@@ -39,8 +40,12 @@ pub struct StepStats {
     pub ppe_unknowns: usize,
     pub max_speed: f64,
     pub surface_particles: usize,
-    /// The step's time step [s] (varies under a CFL limit).
+    /// The step's time step [s] (varies under a CFL limit and after a guard's retry).
     pub dt: f64,
+    /// Attempts of this step that the guard rejected and retried with half the `dt`.
+    pub retries: usize,
+    /// Particles found behind the wall and moved back in front of it.
+    pub reinserted: usize,
 }
 
 /// A failed step (the state is left as it was before the failing phase).
@@ -52,6 +57,16 @@ pub enum StepError {
         "the simulation diverged at step {step}: a particle speed is {speed} m/s (the limit is re/dt = {limit} m/s)"
     )]
     Diverged { step: usize, speed: f64, limit: f64 },
+    #[error(
+        "the simulation diverged at step {step}: {cause}; {culprit}; the guard retried {retries} times down to its smallest dt = {dt:.4e} s (the state is the one before the step)"
+    )]
+    Guard {
+        step: usize,
+        cause: super::guard::Cause,
+        culprit: super::guard::Culprit,
+        retries: usize,
+        dt: f64,
+    },
 }
 
 /// Particle state, structure of arrays.
@@ -123,6 +138,8 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     wall_speed: Vec<f64>,
     /// The largest time step (`settings.dt` is the current one when a CFL limit is set).
     dt_max: f64,
+    /// The state a step guarded by `settings.guard` starts from.
+    backup: super::guard::Backup<D>,
     step: usize,
     time: f64,
     timers: PhaseTimers,
@@ -130,6 +147,10 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
 }
 
 const NO_ROW: usize = usize::MAX;
+
+/// Where a particle found behind the wall is put back: this many `l` in front of it (the
+/// wall collision distance's default).
+pub const REINSERT_DISTANCE: f64 = 0.5;
 
 impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// A simulation of `particles` in `wall`. `correction` is the precomputed `C_m` grid
@@ -167,6 +188,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         Self {
             wall_speed: Vec::new(),
             dt_max,
+            backup: Default::default(),
             skin: 0.4 * l,
             settings,
             wall,
@@ -423,7 +445,74 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     where
         F: Send,
     {
-        rayon::scope(|_| self.advance())
+        rayon::scope(|_| match self.settings.guard {
+            Some(guard) => self.advance_guarded(guard),
+            None => self.advance(),
+        })
+    }
+
+    /// [`Simulation::advance`] under the step guard (`super::guard`): an attempt that
+    /// fails is rolled back and retried with half the `dt`, down to `guard.min_dt`.
+    fn advance_guarded(&mut self, guard: Guard) -> Result<StepStats, StepError> {
+        let p = &self.particles;
+        self.backup.save(p, &self.wall_samples, &self.wall_speed);
+        let (step, time) = (self.step, self.time);
+        let mut retries = 0;
+        loop {
+            let dt = self.settings.dt;
+            let limit = guard.max_displacement.min(self.settings.re);
+            let cause = match self.advance() {
+                Ok(st) if !st.ppe_converged => Cause::Unconverged {
+                    iterations: st.ppe_iterations,
+                    residual: st.ppe_residual,
+                },
+                Ok(st) if st.max_speed * dt > limit => Cause::Displacement {
+                    distance: st.max_speed * dt,
+                    limit,
+                },
+                Ok(mut st) => {
+                    st.retries = retries;
+                    self.last.retries = retries;
+                    return Ok(st);
+                }
+                Err(StepError::Diverged { speed, .. }) => Cause::Displacement {
+                    distance: speed * dt,
+                    limit,
+                },
+                Err(StepError::Pressure { source, .. }) => Cause::Solver(source.to_string()),
+                Err(e) => return Err(e),
+            };
+            let k = guard::fastest(&self.particles.velocity).unwrap_or(0);
+            let speed = self.particles.velocity.get(k).map_or(0.0, |v| v.norm());
+            // Back to the step's start (the neighbour list and the wall cache check their
+            // own validity against the positions).
+            let b = &self.backup;
+            self.particles.clone_from(&b.particles);
+            self.wall_samples.clone_from(&b.wall_samples);
+            self.wall_speed.clone_from(&b.wall_speed);
+            (self.step, self.time) = (step, time);
+            let half = 0.5 * dt;
+            if half < guard.min_dt {
+                self.settings.dt = dt;
+                return Err(StepError::Guard {
+                    step: step + 1,
+                    cause,
+                    culprit: Culprit {
+                        id: self.particles.id.get(k).copied().unwrap_or(0),
+                        position: self
+                            .particles
+                            .position
+                            .get(k)
+                            .map_or(Vec::new(), |x| x.iter().copied().collect()),
+                        speed,
+                    },
+                    retries,
+                    dt,
+                });
+            }
+            self.settings.dt = half;
+            retries += 1;
+        }
     }
 
     /// [`Simulation::step`] on the current thread.
@@ -438,6 +527,11 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         }
         self.ensure_neighbors();
         self.update_wall_samples();
+        let reinserted = self.reinsert();
+        if reinserted > 0 {
+            self.ensure_neighbors();
+            self.update_wall_samples();
+        }
         self.update_number_density();
         let info = self.solve_pressure(g)?;
         self.correct(g);
@@ -463,7 +557,8 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                 limit: self.settings.re / dt,
             });
         }
-        // The next step's time step, known at the boundary (wall schedules use it).
+        // The next step's time step, known at the boundary (wall schedules use it): the
+        // case's, or less under a Courant limit, and growing back after a guard's retry.
         if let Some(cfl) = self.settings.cfl {
             let limit = if max_speed > 0.0 {
                 cfl * self.settings.spacing / max_speed
@@ -471,6 +566,13 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                 f64::INFINITY
             };
             self.settings.dt = self.dt_max.min(limit);
+        }
+        if let Some(g) = &self.settings.guard {
+            let grown = guard::grown(g, dt, self.dt_max, self.settings.spacing, max_speed);
+            self.settings.dt = match self.settings.cfl {
+                Some(_) => self.settings.dt.min(grown),
+                None => grown,
+            };
         }
         self.last = StepStats {
             step: self.step,
@@ -482,8 +584,44 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             dt,
             max_speed,
             surface_particles: self.particles.surface.iter().filter(|&&s| s).count(),
+            retries: 0,
+            reinserted,
         };
         Ok(self.last)
+    }
+
+    /// Particles behind the wall at the predicted positions (seeded there, or overtaken
+    /// by the wall) are moved back along the wall's normal to [`REINSERT_DISTANCE`] `l` in
+    /// front of it, and lose their velocity into the wall (relative to a moving wall):
+    /// behind the wall a particle would take the flat table's value on the wall and a
+    /// pressure that throws it and its neighbours about (docs/method.md "Particles behind
+    /// the wall"). No particle is lost. Returns how many were moved.
+    fn reinsert(&mut self) -> usize {
+        let target = REINSERT_DISTANCE * self.settings.spacing;
+        let (ws, speed) = (&self.wall_samples, &self.wall_speed);
+        let p = &mut self.particles;
+        p.position
+            .par_iter_mut()
+            .zip(p.velocity.par_iter_mut())
+            .enumerate()
+            .map(|(i, (x, v))| {
+                let mut moved = 0;
+                // Out of every surface of a corner the particle is behind.
+                for (k, (d, &n, _)) in ws[i].surfaces().enumerate() {
+                    if !(d < 0.0 && d.is_finite()) {
+                        continue;
+                    }
+                    *x += n * (target - d);
+                    let u = if k == 0 { wall_speed_of(speed, i) } else { 0.0 };
+                    let into = v.dot(&n) - u;
+                    if into < 0.0 {
+                        *v -= n * into;
+                    }
+                    moved = 1;
+                }
+                moved
+            })
+            .sum()
     }
 
     /// Explicit part: viscosity (at `x^k`) and gravity, then `x* = x + dt v*`.
@@ -598,17 +736,16 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                 let wsi = &ws[i];
                 let lap_w = match wall_lap {
                     WallLaplacian::None => 0.0,
-                    WallLaplacian::Paper => {
-                        let d = wsi.distance;
-                        if d < l {
-                            2.0 * rho * (l - d) * d / (lambda * dt * dt)
-                        } else {
-                            0.0
-                        }
-                    }
+                    WallLaplacian::Paper => wsi
+                        .surfaces()
+                        .filter(|&(d, _, _)| d < l)
+                        .map(|(d, _, _)| 2.0 * rho * (l - d) * d / (lambda * dt * dt))
+                        .sum(),
                     WallLaplacian::Mirror => {
                         if wsi.near() {
-                            a * rho * g.dot(&wsi.normal) * wsi.values.first_moment
+                            wsi.surfaces()
+                                .map(|(_, n, v)| a * rho * g.dot(n) * v.first_moment)
+                                .sum()
                         } else {
                             0.0
                         }
@@ -806,16 +943,16 @@ impl<'a, const D: usize> Gradient<'a, D> {
         let mut a = -sum * coef;
         let wsi = &self.ws[i];
         if wsi.near() {
-            let nrm = wsi.normal;
-            if self.mirror {
-                let v = &wsi.values;
-                let gn = g.dot(&nrm);
-                let tg = nrm * (v.t_nn * gn) + (g - nrm * gn) * v.t_tt;
-                a -= (nrm * ((pres[i] - ph) * v.gradient) + tg * rho) * coef;
-            }
-            let d = wsi.distance;
-            if d < l {
-                a += nrm * ((l - d) / (dt * dt));
+            // Every surface of a corner along its own normal (docs/method.md "Corners").
+            for (d, &nrm, v) in wsi.surfaces() {
+                if self.mirror {
+                    let gn = g.dot(&nrm);
+                    let tg = nrm * (v.t_nn * gn) + (g - nrm * gn) * v.t_tt;
+                    a -= (nrm * ((pres[i] - ph) * v.gradient) + tg * rho) * coef;
+                }
+                if d < l {
+                    a += nrm * ((l - d) / (dt * dt));
+                }
             }
         }
         a
@@ -851,6 +988,11 @@ fn fill_wall_samples<const D: usize, F: ImplicitField<D>, M: WallWeightModel<D>>
             let (sd, normal) = wall_terms::wall_distance(wall, x, est, tol);
             c.record(x, sd);
             *o = model.sample(x, sd, normal);
+            if o.near() {
+                if let Some(extra) = wall_terms::corner_extras(wall, x, reach, &normal) {
+                    *o = model.corner(*o, extra.as_slice());
+                }
+            }
         })
 }
 
@@ -868,7 +1010,7 @@ fn fill_number_density<const D: usize, S: FreeSurfaceModel<D>>(
         .zip(surf.par_iter_mut())
         .enumerate()
         .for_each(|(i, (n, s))| {
-            let mut sum = ws[i].values.density;
+            let mut sum = ws[i].density();
             let (js, wj) = pairs.of(i);
             // Terms beyond `re` are +0 and the order is the candidates' order, so
             // this is the sum over all candidates.
@@ -923,6 +1065,14 @@ fn fill_collision<const D: usize, F: ImplicitField<D>, C: CollisionModel<D>>(
                 let (sd, n) = wall_terms::wall_distance(wall, &xi, est, tol);
                 c.record(&xi, sd);
                 d = model.wall_part(d, vn, sd, n, wall_speed_of(speed, i));
+                // The other surfaces of a corner (docs/method.md "Corners"), at rest.
+                if sd < wcd {
+                    if let Some(extra) = wall_terms::corner_extras(wall, &xi, wcd, &n) {
+                        for &(de, ne) in extra.as_slice() {
+                            d = model.wall_part(d, vi + d, de, ne, 0.0);
+                        }
+                    }
+                }
             }
             *out = d;
         });

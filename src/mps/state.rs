@@ -10,11 +10,11 @@
 //! [`SimState::to_bytes`] / [`SimState::from_bytes`] serialise a state with `postcard`
 //! (every `f64` as its 8 bytes, so NaN and infinities survive too).
 
-use super::wall_terms::WallSample;
+use super::wall_terms::{Extra, WallSample};
 use super::Particles;
 use crate::boundary::corrected::GridParts;
 use crate::boundary::{CorrectionGrid, FlatWallValues};
-use crate::geometry::Vector;
+use crate::geometry::{Vector, MAX_SURFACES};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -42,7 +42,7 @@ pub enum StateError {
 }
 
 /// Format version of [`SimState::to_bytes`].
-const FORMAT: u32 = 1;
+const FORMAT: u32 = 2;
 
 /// The serialised form: every vector flattened.
 #[derive(Serialize, Deserialize)]
@@ -58,10 +58,27 @@ struct Flat {
     number_density: Vec<f64>,
     surface: Vec<bool>,
     id: Vec<u32>,
-    /// Per particle: distance, normal (D), correction, then the five wall values.
+    /// Per particle: [`stride`] numbers.
     wall_samples: Vec<f64>,
     params: Vec<(String, f64)>,
     correction: Option<GridParts>,
+}
+
+/// Numbers per wall sample: distance, normal, correction and the five sums, then each
+/// further surface's distance, normal and five sums.
+fn stride<const D: usize>() -> usize {
+    D + 7 + (MAX_SURFACES - 1) * (D + 6)
+}
+
+/// The five wall sums from `c[0..5]`.
+fn values_at(c: &[f64]) -> FlatWallValues {
+    FlatWallValues {
+        density: c[0],
+        first_moment: c[1],
+        gradient: c[2],
+        t_nn: c[3],
+        t_tt: c[4],
+    }
 }
 
 fn flatten<const D: usize>(v: &[Vector<D>]) -> Vec<f64> {
@@ -89,14 +106,20 @@ impl<const D: usize> SimState<D> {
     /// The state as bytes (`postcard`).
     pub fn to_bytes(&self) -> Vec<u8> {
         let p = &self.particles;
-        let stride = D + 7;
-        let mut ws = Vec::with_capacity(stride * self.wall_samples.len());
+        let mut ws = Vec::with_capacity(stride::<D>() * self.wall_samples.len());
+        let values = |ws: &mut Vec<f64>, v: &FlatWallValues| {
+            ws.extend([v.density, v.first_moment, v.gradient, v.t_nn, v.t_tt])
+        };
         for s in &self.wall_samples {
-            let v = &s.values;
             ws.push(s.distance);
             ws.extend(s.normal.iter().copied());
-            ws.extend([s.correction, v.density, v.first_moment, v.gradient]);
-            ws.extend([v.t_nn, v.t_tt]);
+            ws.push(s.correction);
+            values(&mut ws, &s.values);
+            for e in &s.extra {
+                ws.push(e.distance);
+                ws.extend(e.normal.iter().copied());
+                values(&mut ws, &e.values);
+            }
         }
         let flat = Flat {
             format: FORMAT,
@@ -132,7 +155,7 @@ impl<const D: usize> SimState<D> {
                 f.dimension
             )));
         }
-        let stride = D + 7;
+        let stride = stride::<D>();
         if f.wall_samples.len() % stride != 0 {
             return Err(StateError::Inconsistent(
                 "wall samples are not whole".into(),
@@ -141,17 +164,23 @@ impl<const D: usize> SimState<D> {
         let wall_samples = f
             .wall_samples
             .chunks_exact(stride)
-            .map(|c| WallSample {
-                distance: c[0],
-                normal: Vector::<D>::from_fn(|k, _| c[1 + k]),
-                correction: c[D + 1],
-                values: FlatWallValues {
-                    density: c[D + 2],
-                    first_moment: c[D + 3],
-                    gradient: c[D + 4],
-                    t_nn: c[D + 5],
-                    t_tt: c[D + 6],
-                },
+            .map(|c| {
+                let mut extra = [Extra::none(); MAX_SURFACES - 1];
+                for (k, e) in extra.iter_mut().enumerate() {
+                    let c = &c[D + 7 + k * (D + 6)..];
+                    *e = Extra {
+                        distance: c[0],
+                        normal: Vector::<D>::from_fn(|k, _| c[1 + k]),
+                        values: values_at(&c[D + 1..]),
+                    };
+                }
+                WallSample {
+                    distance: c[0],
+                    normal: Vector::<D>::from_fn(|k, _| c[1 + k]),
+                    correction: c[D + 1],
+                    values: values_at(&c[D + 2..]),
+                    extra,
+                }
             })
             .collect();
         let correction = match f.correction {

@@ -6,7 +6,7 @@ use super::models::wall_weight::{Corrected, Flat};
 use super::models::WallWeightModel;
 use super::settings::{CorrectionTerms, DistanceEstimate};
 use crate::boundary::{CorrectionGrid, FlatWallTable, FlatWallValues};
-use crate::geometry::{ImplicitField, Vector};
+use crate::geometry::{ImplicitField, Surfaces, Vector, MAX_SURFACES};
 
 /// Wall data of one particle at the current positions.
 #[derive(Clone, Copy, Debug)]
@@ -20,6 +20,27 @@ pub struct WallSample<const D: usize> {
     /// Wall sums: `density` is `n_iw`; the moments are scaled by `C_i` only when the
     /// correction applies to every wall term.
     pub values: FlatWallValues,
+    /// The other surfaces of a corner within `re` (docs/method.md "Corners"), each with
+    /// its own distance, normal and wall sums; unused entries have zero density.
+    pub extra: [Extra<D>; MAX_SURFACES - 1],
+}
+
+/// A further wall surface of a particle in a corner.
+#[derive(Clone, Copy, Debug)]
+pub struct Extra<const D: usize> {
+    pub distance: f64,
+    pub normal: Vector<D>,
+    pub values: FlatWallValues,
+}
+
+impl<const D: usize> Extra<D> {
+    pub fn none() -> Self {
+        Self {
+            distance: f64::INFINITY,
+            normal: Vector::<D>::zeros(),
+            values: FlatWallValues::default(),
+        }
+    }
 }
 
 impl<const D: usize> WallSample<D> {
@@ -30,7 +51,46 @@ impl<const D: usize> WallSample<D> {
             normal: Vector::<D>::zeros(),
             correction: 1.0,
             values: FlatWallValues::default(),
+            extra: [Extra::none(); MAX_SURFACES - 1],
         }
+    }
+
+    /// A sample of one surface.
+    pub fn single(
+        distance: f64,
+        normal: Vector<D>,
+        correction: f64,
+        values: FlatWallValues,
+    ) -> Self {
+        Self {
+            distance,
+            normal,
+            correction,
+            values,
+            extra: [Extra::none(); MAX_SURFACES - 1],
+        }
+    }
+
+    /// The wall's number density `n_iw`: every surface's share.
+    #[inline]
+    pub fn density(&self) -> f64 {
+        let mut n = self.values.density;
+        for e in &self.extra {
+            n += e.values.density;
+        }
+        n
+    }
+
+    /// Every surface that acts on the particle, `(distance, normal, wall sums)`, the
+    /// nearest first.
+    #[inline]
+    pub fn surfaces(&self) -> impl Iterator<Item = (f64, &Vector<D>, &FlatWallValues)> {
+        std::iter::once((self.distance, &self.normal, &self.values)).chain(
+            self.extra
+                .iter()
+                .filter(|e| e.values.density > 0.0)
+                .map(|e| (e.distance, &e.normal, &e.values)),
+        )
     }
 
     /// Whether any wall term acts on the particle.
@@ -116,4 +176,27 @@ pub fn sample_at<const D: usize>(
         Some(grid) => Corrected::new(table, grid, terms).sample(x, s, normal),
         None => Flat::new(table).sample(x, s, normal),
     }
+}
+
+/// The further surfaces of a corner within `reach` of `x` (`geometry::surfaces`): those of
+/// the wall's corner surfaces whose normal differs from the nearest surface's `normal`,
+/// nearest first; `None` when there are none (one surface, or a wall without corners).
+#[inline]
+pub fn corner_extras<const D: usize, F: ImplicitField<D>>(
+    wall: &F,
+    x: &Vector<D>,
+    reach: f64,
+    normal: &Vector<D>,
+) -> Option<Surfaces<D>> {
+    let mut all = Surfaces::new();
+    if !wall.corner_surfaces(x, reach, &mut all) || all.len() < 2 {
+        return None;
+    }
+    let mut extra = Surfaces::new();
+    for &(d, n) in all.as_slice() {
+        if n.dot(normal) < 1.0 - 1e-9 {
+            extra.push((d, n), reach);
+        }
+    }
+    (!extra.is_empty()).then_some(extra)
 }

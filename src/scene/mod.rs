@@ -222,6 +222,37 @@ impl Scene {
                 "must be zero or positive",
             ));
         }
+        let guard = &c.numerics.guard;
+        if !(guard.max_displacement.is_finite() && guard.max_displacement > 0.0) {
+            return Err(self.error_at(
+                "numerics.guard.max_displacement",
+                format!(
+                    "must be a positive number of l, got {}",
+                    guard.max_displacement
+                ),
+            ));
+        }
+        if !(guard.min_dt > 0.0 && guard.min_dt <= 1.0) {
+            return Err(self.error_at(
+                "numerics.guard.min_dt",
+                format!(
+                    "must lie in (0, 1] (a fraction of numerics.dt), got {}",
+                    guard.min_dt
+                ),
+            ));
+        }
+        if !(guard.courant > 0.0 && guard.courant <= 1.0) {
+            return Err(self.error_at(
+                "numerics.guard.courant",
+                format!("must lie in (0, 1], got {}", guard.courant),
+            ));
+        }
+        if !(guard.growth > 1.0 && guard.growth.is_finite()) {
+            return Err(self.error_at(
+                "numerics.guard.growth",
+                format!("must be a finite number above 1, got {}", guard.growth),
+            ));
+        }
         if let Some(cfl) = c.numerics.cfl {
             if !(cfl > 0.0 && cfl <= 1.0) {
                 return Err(self.error_at("numerics.cfl", format!("must lie in (0, 1], got {cfl}")));
@@ -385,6 +416,12 @@ impl Scene {
             correction_terms: c.wall.correction_terms,
             table_min_distance: c.wall.table_min_distance,
             ppe,
+            guard: c.numerics.guard.enabled.then_some(crate::mps::Guard {
+                max_displacement: c.numerics.guard.max_displacement * l,
+                min_dt: c.numerics.guard.min_dt * c.numerics.dt,
+                growth: c.numerics.guard.growth,
+                courant: c.numerics.guard.courant,
+            }),
         };
         let positions = fill::fill_regions(self, &wall, &settings)?;
         let particles = Particles::at_rest(positions);

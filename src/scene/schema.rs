@@ -121,6 +121,58 @@ pub struct Numerics {
     /// Courant number limit: when set, each step takes `min(dt, cfl l / max |v|)`.
     #[serde(default)]
     pub cfl: Option<f64>,
+    #[serde(default)]
+    pub guard: GuardSection,
+}
+
+/// The step guard (docs/method.md "The step guard"): a failing step is rolled back and
+/// retried with half the time step.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct GuardSection {
+    /// Off: a failing step ends the run at once.
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// The largest displacement of a particle in one step, in `l` (the step is retried
+    /// beyond it; `re` is the limit in any case).
+    #[serde(default = "default_guard_displacement")]
+    pub max_displacement: f64,
+    /// The smallest time step, in units of `numerics.dt`: a step failing at it ends the
+    /// run.
+    #[serde(default = "default_guard_min_dt")]
+    pub min_dt: f64,
+    /// Factor by which the time step grows back per step that passes.
+    #[serde(default = "default_guard_growth")]
+    pub growth: f64,
+    /// Courant number that bounds the time step while it grows back:
+    /// `dt <= courant l / max |v|`.
+    #[serde(default = "default_guard_courant")]
+    pub courant: f64,
+}
+
+impl Default for GuardSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            max_displacement: default_guard_displacement(),
+            min_dt: default_guard_min_dt(),
+            growth: default_guard_growth(),
+            courant: default_guard_courant(),
+        }
+    }
+}
+
+fn default_guard_displacement() -> f64 {
+    1.5
+}
+fn default_guard_min_dt() -> f64 {
+    1.0 / 64.0
+}
+fn default_guard_growth() -> f64 {
+    1.25
+}
+fn default_guard_courant() -> f64 {
+    0.2
 }
 
 /// Free-surface detection: which particles get the Dirichlet condition `p = 0`.

@@ -49,6 +49,12 @@ pub trait WallWeightModel<const D: usize>: Sync {
     /// The wall sample of a particle at `x` at signed distance `distance` (positive in the
     /// fluid) with inward unit normal `normal`.
     fn sample(&self, x: &Vector<D>, distance: f64, normal: Vector<D>) -> WallSample<D>;
+
+    /// The sample of a particle in a corner (docs/method.md "Corners"): `nearest` is
+    /// [`WallWeightModel::sample`] of the nearest surface, `extra` the further surfaces
+    /// within reach as `(distance, normal)`, nearest first; each gets its own flat-wall
+    /// sums.
+    fn corner(&self, nearest: WallSample<D>, extra: &[(f64, Vector<D>)]) -> WallSample<D>;
 }
 
 /// The viscosity model: the viscous acceleration `<nu lap v>_i` of a particle, at the

@@ -46,7 +46,10 @@ impl<const D: usize> FreeSurfaceModel<D> for Distribution {
             let xi = pos[i];
             // The wall's virtual particles lie along `-n`: their first moment is `S(d) n`
             // (`S < 0`).
-            let mut m = wall.normal * wall.values.first_moment;
+            let mut m = Vector::<D>::zeros();
+            for (_, n, v) in wall.surfaces() {
+                m += n * v.first_moment;
+            }
             for (&j, &w) in near.iter().zip(weights) {
                 m += (pos[j as usize] - xi) * w;
             }

@@ -52,7 +52,7 @@ impl<const D: usize> ViscosityModel<D> for Laplacian {
         // normal velocity `u_w = u_n n`.
         if self.no_slip {
             let uw = wall.normal * wall_speed;
-            lap += (uw - vi) * wall.values.density;
+            lap += (uw - vi) * wall.density();
         }
         lap * self.coef
     }

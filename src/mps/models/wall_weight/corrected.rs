@@ -4,11 +4,11 @@
 //! the flat-wall table of Nakata & Sakamoto (2015). Which of the other wall moments the
 //! correction reaches is the settings' [`CorrectionTerms`].
 
-use crate::boundary::{CorrectionGrid, FlatWallTable};
-use crate::geometry::Vector;
+use crate::boundary::{CorrectionGrid, FlatWallTable, FlatWallValues};
+use crate::geometry::{Vector, MAX_SURFACES};
 use crate::mps::models::WallWeightModel;
 use crate::mps::settings::CorrectionTerms;
-use crate::mps::wall_terms::{wall_values, WallSample};
+use crate::mps::wall_terms::{wall_values, Extra, WallSample};
 
 /// `n_iw = C_i W(d_i)` with the flat table `W` and the `C_m` grid of the current wall.
 #[derive(Clone, Copy, Debug)]
@@ -42,11 +42,52 @@ impl<const D: usize> WallWeightModel<D> for Corrected<'_, D> {
             return WallSample::far();
         }
         let ratios = self.grid.eval_all(x);
-        WallSample {
+        WallSample::single(
             distance,
             normal,
-            correction: ratios.density,
-            values: wall_values(self.table, distance, &ratios, self.terms),
+            ratios.density,
+            wall_values(self.table, distance, &ratios, self.terms),
+        )
+    }
+
+    /// The dummies' density `Z = C W(d_1)` of the corner is shared among its surfaces in
+    /// proportion to their flat densities: every surface's sums are its flat ones times
+    /// `C' = C W(d_1) / sum_k W(d_k)` (as `terms` says), so `n_iw` stays `Z` while each
+    /// surface's gradient and Laplacian terms act along its own normal.
+    fn corner(&self, nearest: WallSample<D>, extra: &[(f64, Vector<D>)]) -> WallSample<D> {
+        let w1 = self.table.eval(nearest.distance.max(0.0)).density;
+        let mut flats = [FlatWallValues::default(); MAX_SURFACES - 1];
+        for (f, &(d, _)) in flats.iter_mut().zip(extra) {
+            *f = self.table.eval(d.max(0.0));
         }
+        let total = w1 + flats.iter().map(|v| v.density).sum::<f64>();
+        if !(w1 > 0.0 && total > 0.0) {
+            return nearest;
+        }
+        let share = w1 / total;
+        let c = nearest.correction * share;
+        let mut s = nearest;
+        s.values = match self.terms {
+            CorrectionTerms::Density => FlatWallValues {
+                density: s.values.density * share,
+                ..s.values
+            },
+            CorrectionTerms::Scaled | CorrectionTerms::Measured => s.values.scaled(share),
+        };
+        for ((e, &(d, n)), flat) in s.extra.iter_mut().zip(extra).zip(&flats) {
+            let values = match self.terms {
+                CorrectionTerms::Density => FlatWallValues {
+                    density: flat.density * c,
+                    ..*flat
+                },
+                CorrectionTerms::Scaled | CorrectionTerms::Measured => flat.scaled(c),
+            };
+            *e = Extra {
+                distance: d,
+                normal: n,
+                values,
+            };
+        }
+        s
     }
 }

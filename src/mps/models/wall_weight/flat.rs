@@ -7,7 +7,7 @@
 use crate::boundary::FlatWallTable;
 use crate::geometry::Vector;
 use crate::mps::models::WallWeightModel;
-use crate::mps::wall_terms::WallSample;
+use crate::mps::wall_terms::{Extra, WallSample};
 
 /// `n_iw = W(d_i)` and the flat moments `S, G, T_nn, T_tt` at `d_i`, no correction
 /// (`C_i = 1`).
@@ -36,11 +36,19 @@ impl<const D: usize> WallWeightModel<D> for Flat<'_> {
         if distance >= self.table.re() {
             return WallSample::far();
         }
-        WallSample {
-            distance,
-            normal,
-            correction: 1.0,
-            values: self.table.eval(distance.max(0.0)),
+        WallSample::single(distance, normal, 1.0, self.table.eval(distance.max(0.0)))
+    }
+
+    /// Each surface's own flat sums: `n_iw = sum_k W(d_k)`.
+    fn corner(&self, nearest: WallSample<D>, extra: &[(f64, Vector<D>)]) -> WallSample<D> {
+        let mut s = nearest;
+        for (e, &(d, n)) in s.extra.iter_mut().zip(extra) {
+            *e = Extra {
+                distance: d,
+                normal: n,
+                values: self.table.eval(d.max(0.0)),
+            };
         }
+        s
     }
 }
