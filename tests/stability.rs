@@ -314,12 +314,15 @@ fn fluid_seeded_touching_and_inside_the_wall() {
     }
 }
 
-/// A 3D tank with edges and corners.
+/// A 3D tank with edges and corners (flat model; the corrected one, tried at l = 0.02, is as
+/// stable).
 #[test]
 fn three_dimensional_box_tank() {
     let sc = scene("cases/box_tank_3d.toml", &[]);
     let f = run::<3>("3D box tank, flat", &sc, 1500, 50, 0.0, 0);
     check("3D box tank", &f, 0.0);
+    // Measured 0.026 m/s (at l = 0.02, five layers deep, 0.13 m/s: too coarse to settle).
+    assert!(f.summary.median_speed < 0.05, "not at rest");
 }
 
 /// The dam break until the front has hit the far wall and climbed it (t = 0.6 s), at
