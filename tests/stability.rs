@@ -286,6 +286,36 @@ fn time_step_beyond_the_limit_is_carried_by_the_guard() {
     );
 }
 
+/// The same start with MPS-Basic's relaxation of the PPE source (`gamma = 0.2`,
+/// `numerics.ppe.source_relaxation`): stable at twice the dt without a single retry.
+#[test]
+fn a_relaxed_ppe_source_carries_twice_the_time_step_without_retries() {
+    let sc = scene(
+        "cases/hydrostatic_circle_tight.toml",
+        &[
+            ("wall.model", "flat"),
+            ("numerics.dt", "0.006"),
+            ("start.settle_steps", "0"),
+            ("numerics.ppe.source_relaxation", "0.2"),
+        ],
+    );
+    let f = run::<2>("dt 0.006, source relaxation 0.2", &sc, 1500, 10, 0.0, 0);
+    check("relaxed source", &f, 0.0);
+    assert_eq!(f.summary.guard_retries, 0);
+    assert!(f.summary.median_speed < 0.05, "not at rest");
+    for bad in ["0", "1.5", "-0.2"] {
+        let o = [(
+            "numerics.ppe.source_relaxation".to_string(),
+            bad.to_string(),
+        )];
+        let e = Scene::load(Path::new("cases/hydrostatic_circle_tight.toml"), &o)
+            .and_then(|s| s.build::<2>().map(|_| ()))
+            .expect_err(bad)
+            .to_string();
+        assert!(e.contains("source_relaxation"), "{e}");
+    }
+}
+
 /// Fluid seeded touching the wall and 0.2 l inside it: the particles behind the wall are
 /// put back in front of it (`Simulation::reinsert`) and stay there. Without the guard the
 /// first step diverges (the first rows are crowded after the move); with it the first

@@ -171,6 +171,9 @@ pub struct Settings<const D: usize> {
     /// Smallest distance of the flat table, as a fraction of `l`.
     pub table_min_distance: f64,
     pub ppe: SolverParams,
+    /// Relaxation coefficient `gamma` of the PPE's source term,
+    /// `gamma (rho / dt^2) (n* - n0) / n0` (1: the paper's; MPS-Basic uses 0.2).
+    pub source_relaxation: f64,
     /// The step guard: retry a failing step with a smaller `dt` (none: fail at once).
     pub guard: Option<super::Guard>,
 }

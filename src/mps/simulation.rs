@@ -700,6 +700,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let (rho, dt, l) = (s.density, s.dt, s.spacing);
         let LatticeConstants { n0, lambda } = self.constants;
         let a = 2.0 * D as f64 / (lambda * n0);
+        let relax = s.source_relaxation;
         let comp = if s.effects.compressibility {
             1.0 / (dt * s.sound_speed).powi(2)
         } else {
@@ -751,7 +752,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                         }
                     }
                 };
-                rhs.push(rho / (dt * dt) * (nd[i] - n0) / n0 + lap_w);
+                rhs.push(relax * rho / (dt * dt) * (nd[i] - n0) / n0 + lap_w);
                 unknowns.push(pressure[i]);
             }
         });

@@ -222,6 +222,13 @@ impl Scene {
                 "must be zero or positive",
             ));
         }
+        let relax = c.numerics.ppe.source_relaxation;
+        if !(relax > 0.0 && relax <= 1.0) {
+            return Err(self.error_at(
+                "numerics.ppe.source_relaxation",
+                format!("must lie in (0, 1], got {relax}"),
+            ));
+        }
         let guard = &c.numerics.guard;
         if !(guard.max_displacement.is_finite() && guard.max_displacement > 0.0) {
             return Err(self.error_at(
@@ -416,6 +423,7 @@ impl Scene {
             correction_terms: c.wall.correction_terms,
             table_min_distance: c.wall.table_min_distance,
             ppe,
+            source_relaxation: c.numerics.ppe.source_relaxation,
             guard: c.numerics.guard.enabled.then_some(crate::mps::Guard {
                 max_displacement: c.numerics.guard.max_displacement * l,
                 min_dt: c.numerics.guard.min_dt * c.numerics.dt,

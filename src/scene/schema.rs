@@ -236,6 +236,10 @@ pub struct PpeSection {
     pub tolerance: f64,
     #[serde(default = "default_max_iter")]
     pub max_iterations: usize,
+    /// Relaxation coefficient `gamma` of the source term `gamma (rho/dt^2)(n* - n0)/n0`
+    /// (1: the paper's; MPS-Basic uses 0.2).
+    #[serde(default = "default_source_relaxation")]
+    pub source_relaxation: f64,
 }
 
 impl Default for PpeSection {
@@ -245,6 +249,7 @@ impl Default for PpeSection {
             preconditioner: default_precond(),
             tolerance: default_tol(),
             max_iterations: default_max_iter(),
+            source_relaxation: default_source_relaxation(),
         }
     }
 }
@@ -275,6 +280,9 @@ fn default_tol() -> f64 {
 }
 fn default_max_iter() -> usize {
     2000
+}
+fn default_source_relaxation() -> f64 {
+    1.0
 }
 
 /// The collision model.
