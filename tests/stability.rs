@@ -15,7 +15,8 @@
 //! The cases: the 30-degree wedge (`cases/wedge_tank_30.toml`) and the box tank with sharp
 //! corners at the paper's `dt` (`cases/box_tank.toml`) with both wall models, which
 //! diverge without the corner terms (docs/method.md "Corners"); a thin-walled container
-//! (`cases/thin_wall_tank.toml`); a fast piston and a rotating tank
+//! (`cases/thin_wall_tank.toml`) and a thin baffle between two water levels
+//! (`cases/baffle_tank.toml`); a fast piston and a rotating tank
 //! (`cases/rotating_tank.toml`); a scheduled step of the circle's radius into the fluid; a
 //! time step twice the case's (only the guard's retries carry it); fluid seeded touching
 //! and slightly inside the wall; a 3D box tank (`cases/box_tank_3d.toml`); a dam break
@@ -209,6 +210,48 @@ fn thin_walled_container() {
         check(&name, &f, 0.0);
         assert!(f.summary.median_speed < 0.05, "{name}: not at rest");
     }
+}
+
+/// A plate half a spacing thick between two water levels (`cases/baffle_tank.toml`, flat
+/// model): no particle gets through it and the levels stay apart.
+#[test]
+fn thin_baffle_between_two_levels() {
+    let sc = scene("cases/baffle_tank.toml", &[]);
+    let left = |sim: &Simulation<2, imps::geometry::Wall<2>>| {
+        let p = &sim.particles().position;
+        p.iter().filter(|x| x.x < 0.2).count()
+    };
+    let mut r = Runner::<2>::new(&sc).unwrap();
+    let (n, l0) = (r.simulation().particles().len(), left(r.simulation()));
+    for k in 1..=3000 {
+        r.step().unwrap_or_else(|e| panic!("baffle: step {k}: {e}"));
+        if k % 100 == 0 {
+            assert_eq!(
+                left(r.simulation()),
+                l0,
+                "step {k}: particles crossed the plate"
+            );
+        }
+    }
+    let sim = r.simulation();
+    let top = |right: bool| {
+        let p = &sim.particles().position;
+        p.iter()
+            .filter(|x| (x.x >= 0.2) == right)
+            .map(|x| x.y)
+            .fold(f64::MIN, f64::max)
+    };
+    assert!(
+        top(false) > 0.2 && top(true) < 0.12,
+        "levels {} and {}",
+        top(false),
+        top(true)
+    );
+    assert_eq!(sim.particles().len(), n);
+    drop(r);
+    let f = run::<2>("thin baffle, flat", &sc, 3000, 50, 0.0, 0);
+    check("thin baffle", &f, 0.0);
+    assert!(f.summary.median_speed < 0.05, "not at rest");
 }
 
 /// Fast and rotating walls: the piston pushed 0.08 m in 0.8 s (up to 0.16 m/s, twice the
