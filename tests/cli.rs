@@ -101,19 +101,30 @@ fn run_without_average_has_the_plain_columns() {
     );
 }
 
+/// The case files under `cases/` and `cases/bench/`.
+fn case_files() -> Vec<std::path::PathBuf> {
+    let mut files = Vec::new();
+    for dir in ["cases", "cases/bench"] {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let p = entry.unwrap().path();
+            if p.extension().is_some_and(|e| e == "toml") {
+                files.push(p);
+            }
+        }
+    }
+    files
+}
+
 #[test]
 fn every_case_passes_check() {
-    for entry in std::fs::read_dir("cases").unwrap() {
-        let p = entry.unwrap().path();
-        if p.extension().is_some_and(|e| e == "toml") {
-            let o = imps(&["check", p.to_str().unwrap()]);
-            assert!(
-                o.status.success(),
-                "{}: {}",
-                p.display(),
-                String::from_utf8_lossy(&o.stderr)
-            );
-        }
+    for p in case_files() {
+        let o = imps(&["check", p.to_str().unwrap()]);
+        assert!(
+            o.status.success(),
+            "{}: {}",
+            p.display(),
+            String::from_utf8_lossy(&o.stderr)
+        );
     }
 }
 
@@ -343,17 +354,14 @@ fn collision_and_wall_motion_cost_nothing_when_off() {
 /// Every case runs (a few steps) with `imps run`.
 #[test]
 fn every_case_runs() {
-    for entry in std::fs::read_dir("cases").unwrap() {
-        let p = entry.unwrap().path();
-        if p.extension().is_some_and(|e| e == "toml") {
-            let o = imps(&["run", p.to_str().unwrap(), "--steps", "3", "-q"]);
-            assert!(
-                o.status.success(),
-                "{}: {}",
-                p.display(),
-                String::from_utf8_lossy(&o.stderr)
-            );
-        }
+    for p in case_files() {
+        let o = imps(&["run", p.to_str().unwrap(), "--steps", "3", "-q"]);
+        assert!(
+            o.status.success(),
+            "{}: {}",
+            p.display(),
+            String::from_utf8_lossy(&o.stderr)
+        );
     }
 }
 
