@@ -512,11 +512,18 @@ impl<const D: usize> Runner<D> {
     }
 
     /// `n` steps; stops at the first error.
+    ///
+    /// The loop runs on a rayon worker thread, so each step's parallel loops start there
+    /// in place: stepped from another thread, every step would hand itself to the pool
+    /// and wait for it, two thread wake-ups per step (about 90 us on a 200-particle case
+    /// at one thread, half its step; docs/performance.md).
     pub fn run_steps(&mut self, n: usize) -> Result<(), RunError> {
-        for _ in 0..n {
-            self.step()?;
-        }
-        Ok(())
+        rayon::scope(|_| {
+            for _ in 0..n {
+                self.step()?;
+            }
+            Ok(())
+        })
     }
 
     /// Step until the simulation time is within half a step of `t`: whole steps of the
@@ -529,12 +536,15 @@ impl<const D: usize> Runner<D> {
         if !t.is_finite() {
             return Err(RunError::Time(t));
         }
-        let mut steps = 0;
-        while t - self.sim.time() > 0.5 * self.sim.settings().dt {
-            self.step()?;
-            steps += 1;
-        }
-        Ok(steps)
+        // On a rayon worker, as in `run_steps`.
+        rayon::scope(|_| {
+            let mut steps = 0;
+            while t - self.sim.time() > 0.5 * self.sim.settings().dt {
+                self.step()?;
+                steps += 1;
+            }
+            Ok(steps)
+        })
     }
 
     /// A frame of the current state to every sink (once per step: a second call at the
