@@ -40,8 +40,9 @@ pub fn frame_attachment(step: usize, time: f64, params: &[(String, f64)]) -> Str
 }
 
 /// A step's stats: `step`, `time`, `dt`, `particles`, `ppe_iterations`, `ppe_residual`,
-/// `ppe_converged`, `max_speed`, `params`, `wall_updates`, `last_update` (null before any
-/// wall change) and `step_seconds`.
+/// `ppe_converged`, `max_speed`, `guard_retries` (attempts the step guard rolled back),
+/// `reinserted` (particles put back from behind the wall), `params`, `wall_updates`,
+/// `last_update` (null before any wall change) and `step_seconds`.
 pub fn step_stats(
     st: &StepStats,
     particles: usize,
@@ -59,6 +60,8 @@ pub fn step_stats(
         "ppe_residual": st.ppe_residual,
         "ppe_converged": st.ppe_converged,
         "max_speed": st.max_speed,
+        "guard_retries": st.retries,
+        "reinserted": st.reinserted,
         "params": params_json(params),
         "wall_updates": wall_updates,
         "last_update": last_update,
@@ -77,8 +80,8 @@ pub const STEP_STATS_SCHEMA: &str = r#"{
   "description": "The stats of one step of an imps run (docs/logs.md).",
   "type": "object",
   "required": ["step", "time", "dt", "particles", "ppe_iterations", "ppe_residual",
-               "ppe_converged", "max_speed", "params", "wall_updates", "last_update",
-               "step_seconds"],
+               "ppe_converged", "max_speed", "guard_retries", "reinserted", "params",
+               "wall_updates", "last_update", "step_seconds"],
   "properties": {
     "step": {"type": "integer", "minimum": 0},
     "time": {"type": "number", "description": "simulation time after the step [s]"},
@@ -88,6 +91,10 @@ pub const STEP_STATS_SCHEMA: &str = r#"{
     "ppe_residual": {"type": ["number", "null"]},
     "ppe_converged": {"type": "boolean"},
     "max_speed": {"type": ["number", "null"], "description": "[m/s]"},
+    "guard_retries": {"type": "integer", "minimum": 0,
+                      "description": "attempts of the step the step guard rolled back and retried with half the dt"},
+    "reinserted": {"type": "integer", "minimum": 0,
+                   "description": "particles found behind the wall and put back in front of it"},
     "params": {"type": "object", "additionalProperties": {"type": "number"},
                "description": "the wall parameters the step was computed with"},
     "wall_updates": {"type": "object", "description": "the wall driver's counters so far"},
