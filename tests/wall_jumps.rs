@@ -119,19 +119,7 @@ fn a_radius_jump_of_one_spacing_into_the_fluid_runs_on() {
         );
     }
     // The same put applied at once diverges (without the step guard, which retries).
-    let sc = scene(
-        case,
-        &[
-            ("wall.model", "flat"),
-            ("wall.max_step_displacement", "1000"),
-            ("numerics.guard.enabled", "false"),
-        ],
-    );
-    let j = jump(&sc, "radius", 0.39, 300, 50);
-    assert!(
-        j.error.is_some(),
-        "the unlimited jump ran on: the test shows nothing"
-    );
+    unlimited_jump_diverges(case, &[("wall.model", "flat")], "radius", 0.39);
 }
 
 /// The piston tank (l = 5 mm), settled for 300 steps without its schedule: the piston
@@ -152,15 +140,18 @@ fn a_two_millimetre_piston_jump_runs_on() {
             v_fall,
         );
     }
-    let sc = scene(
-        case,
-        &[
-            ("schedule", "[]"),
-            ("wall.max_step_displacement", "1000"),
-            ("numerics.guard.enabled", "false"),
-        ],
-    );
-    let j = jump(&sc, "piston", 0.002, 300, 50);
+    unlimited_jump_diverges(case, &[("schedule", "[]")], "piston", 0.002);
+}
+
+/// The control of each test: without the wall's step limit and without the step guard
+/// the same jump (after the same 300 settling steps) diverges within 50 steps.
+fn unlimited_jump_diverges(case: &str, overrides: &[(&str, &str)], param: &str, value: f64) {
+    let mut o = overrides.to_vec();
+    o.extend([
+        ("wall.max_step_displacement", "1000"),
+        ("numerics.guard.enabled", "false"),
+    ]);
+    let j = jump(&scene(case, &o), param, value, 300, 50);
     assert!(
         j.error.is_some(),
         "the unlimited jump ran on: the test shows nothing"

@@ -129,12 +129,17 @@ pub fn grown(guard: &Guard, dt: f64, dt_max: f64, spacing: f64, max_speed: f64) 
     if dt >= dt_max {
         return dt_max;
     }
-    let courant = if max_speed > 0.0 {
-        guard.courant * spacing / max_speed
+    let courant = courant_limit(guard.courant, spacing, max_speed);
+    (dt * guard.growth).min(dt_max).min(courant.max(dt))
+}
+
+/// The time step of Courant number `courant`: `courant l / max |v|` (infinite at rest).
+pub fn courant_limit(courant: f64, spacing: f64, max_speed: f64) -> f64 {
+    if max_speed > 0.0 {
+        courant * spacing / max_speed
     } else {
         f64::INFINITY
-    };
-    (dt * guard.growth).min(dt_max).min(courant.max(dt))
+    }
 }
 
 #[cfg(test)]

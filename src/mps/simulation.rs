@@ -454,8 +454,8 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// [`Simulation::advance`] under the step guard (`super::guard`): an attempt that
     /// fails is rolled back and retried with half the `dt`, down to `guard.min_dt`.
     fn advance_guarded(&mut self, guard: Guard) -> Result<StepStats, StepError> {
-        let p = &self.particles;
-        self.backup.save(p, &self.wall_samples, &self.wall_speed);
+        self.backup
+            .save(&self.particles, &self.wall_samples, &self.wall_speed);
         let (step, time) = (self.step, self.time);
         let mut retries = 0;
         loop {
@@ -560,11 +560,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         // The next step's time step, known at the boundary (wall schedules use it): the
         // case's, or less under a Courant limit, and growing back after a guard's retry.
         if let Some(cfl) = self.settings.cfl {
-            let limit = if max_speed > 0.0 {
-                cfl * self.settings.spacing / max_speed
-            } else {
-                f64::INFINITY
-            };
+            let limit = guard::courant_limit(cfl, self.settings.spacing, max_speed);
             self.settings.dt = self.dt_max.min(limit);
         }
         if let Some(g) = &self.settings.guard {

@@ -37,9 +37,7 @@ impl Checkpoint {
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
         let mut bytes = MAGIC.to_vec();
         bytes.extend(postcard::to_allocvec(self).map_err(std::io::Error::other)?);
-        let tmp = path.with_extension("partial");
-        std::fs::write(&tmp, bytes)?;
-        std::fs::rename(tmp, path)
+        write_atomically(path, &bytes)
     }
 
     /// Read a checkpoint, with an error that names the file and what is wrong.
@@ -60,6 +58,14 @@ impl Checkpoint {
         }
         Ok(c)
     }
+}
+
+/// Write `bytes` to a `.partial` file next to `path` and rename it onto `path` when whole,
+/// so `path` is never half written.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(tmp, path)
 }
 
 /// A run's checkpoint plan: every `every` steps to `path`.

@@ -350,9 +350,7 @@ impl<const D: usize> Runner<D> {
 
     /// Write the state to `path` (through a `.partial` file, renamed when whole).
     pub fn save_state(&self, path: &Path) -> Result<(), RunError> {
-        let tmp = path.with_extension("partial");
-        std::fs::write(&tmp, self.state().to_bytes())?;
-        std::fs::rename(tmp, path)?;
+        checkpoint::write_atomically(path, &self.state().to_bytes())?;
         Ok(())
     }
 

@@ -123,6 +123,13 @@ impl Scene {
                 Err(self.error_at(key, format!("must be a positive number, got {v}")))
             }
         };
+        let fraction = |key: &str, v: f64| -> Result<(), SceneError> {
+            if v > 0.0 && v <= 1.0 {
+                Ok(())
+            } else {
+                Err(self.error_at(key, format!("must lie in (0, 1], got {v}")))
+            }
+        };
         if c.dimension != 2 && c.dimension != 3 {
             return Err(self.error_at("dimension", format!("must be 2 or 3, got {}", c.dimension)));
         }
@@ -222,38 +229,14 @@ impl Scene {
                 "must be zero or positive",
             ));
         }
-        let relax = c.numerics.ppe.source_relaxation;
-        if !(relax > 0.0 && relax <= 1.0) {
-            return Err(self.error_at(
-                "numerics.ppe.source_relaxation",
-                format!("must lie in (0, 1], got {relax}"),
-            ));
-        }
+        fraction(
+            "numerics.ppe.source_relaxation",
+            c.numerics.ppe.source_relaxation,
+        )?;
         let guard = &c.numerics.guard;
-        if !(guard.max_displacement.is_finite() && guard.max_displacement > 0.0) {
-            return Err(self.error_at(
-                "numerics.guard.max_displacement",
-                format!(
-                    "must be a positive number of l, got {}",
-                    guard.max_displacement
-                ),
-            ));
-        }
-        if !(guard.min_dt > 0.0 && guard.min_dt <= 1.0) {
-            return Err(self.error_at(
-                "numerics.guard.min_dt",
-                format!(
-                    "must lie in (0, 1] (a fraction of numerics.dt), got {}",
-                    guard.min_dt
-                ),
-            ));
-        }
-        if !(guard.courant > 0.0 && guard.courant <= 1.0) {
-            return Err(self.error_at(
-                "numerics.guard.courant",
-                format!("must lie in (0, 1], got {}", guard.courant),
-            ));
-        }
+        positive("numerics.guard.max_displacement", guard.max_displacement)?;
+        fraction("numerics.guard.min_dt", guard.min_dt)?;
+        fraction("numerics.guard.courant", guard.courant)?;
         if !(guard.growth > 1.0 && guard.growth.is_finite()) {
             return Err(self.error_at(
                 "numerics.guard.growth",
@@ -261,9 +244,7 @@ impl Scene {
             ));
         }
         if let Some(cfl) = c.numerics.cfl {
-            if !(cfl > 0.0 && cfl <= 1.0) {
-                return Err(self.error_at("numerics.cfl", format!("must lie in (0, 1], got {cfl}")));
-            }
+            fraction("numerics.cfl", cfl)?;
         }
         if !(corr.recompute_tolerance.is_finite() && corr.recompute_tolerance > 0.0) {
             return Err(self.error_at(

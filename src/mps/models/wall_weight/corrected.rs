@@ -65,27 +65,22 @@ impl<const D: usize> WallWeightModel<D> for Corrected<'_, D> {
             return nearest;
         }
         let share = w1 / total;
-        let c = nearest.correction * share;
-        let mut s = nearest;
-        s.values = match self.terms {
+        // `v` times `k` where the correction reaches (`terms`).
+        let times = |v: &FlatWallValues, k: f64| match self.terms {
             CorrectionTerms::Density => FlatWallValues {
-                density: s.values.density * share,
-                ..s.values
+                density: v.density * k,
+                ..*v
             },
-            CorrectionTerms::Scaled | CorrectionTerms::Measured => s.values.scaled(share),
+            CorrectionTerms::Scaled | CorrectionTerms::Measured => v.scaled(k),
         };
+        let mut s = nearest;
+        s.values = times(&s.values, share);
+        let c = nearest.correction * share;
         for ((e, &(d, n)), flat) in s.extra.iter_mut().zip(extra).zip(&flats) {
-            let values = match self.terms {
-                CorrectionTerms::Density => FlatWallValues {
-                    density: flat.density * c,
-                    ..*flat
-                },
-                CorrectionTerms::Scaled | CorrectionTerms::Measured => flat.scaled(c),
-            };
             *e = Extra {
                 distance: d,
                 normal: n,
-                values,
+                values: times(flat, c),
             };
         }
         s
