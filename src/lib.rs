@@ -19,7 +19,6 @@ pub mod kernel;
 pub mod linsolve;
 pub mod mps;
 pub mod neighbors;
-#[cfg(feature = "wall-shape")]
 pub mod observables;
 #[cfg(feature = "mcap")]
 pub mod replay;

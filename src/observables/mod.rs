@@ -9,6 +9,9 @@
 //! - [`centroid`]: the mean particle position.
 //! - [`surface_height`]: the free-surface height above a probe point.
 //!
+//! The wall load needs the wall's outline (`crate::io::wall_shape`), so it is built with the
+//! `wall-shape` feature; the rest is part of the library core.
+//!
 //! Units: SI; in 2D the extensive quantities are per unit depth (force [N/m], energy
 //! [J/m], wetted area [m]).
 
@@ -16,12 +19,15 @@ mod centroid;
 mod gravity;
 mod half_space;
 mod kinetic_energy;
+#[cfg(feature = "wall-shape")]
 mod particle_grid;
 mod surface_height;
+#[cfg(feature = "wall-shape")]
 mod wall_elements;
+#[cfg(feature = "wall-shape")]
 mod wall_load;
 
-#[cfg(test)]
+#[cfg(all(test, feature = "wall-shape"))]
 mod tests;
 
 pub use centroid::centroid;
@@ -29,5 +35,7 @@ pub use gravity::{gravity, up_direction};
 pub use half_space::half_space_count;
 pub use kinetic_energy::kinetic_energy;
 pub use surface_height::surface_height;
+#[cfg(feature = "wall-shape")]
 pub use wall_elements::{wall_elements, WallElement};
+#[cfg(feature = "wall-shape")]
 pub use wall_load::{WallLoad, WallLoadProbe, DRY_FRACTION};
