@@ -40,8 +40,13 @@ fn mean(v: &[f64]) -> f64 {
 /// wall from scratch gives (the dummies are random, so up to sampling noise).
 #[test]
 fn a_parameter_change_recomputes_c_only_where_the_wall_moved() {
-    // The whole move in one update (no step limit): this test is about where C changes.
-    let base = scene(&[("schedule", "[]"), ("wall.max_step_displacement", "1000")]);
+    // The whole move in one update (no step limit), recomputed before the step (not off
+    // the stepping thread, tests/wall_refresh.rs): this test is about where C changes.
+    let base = scene(&[
+        ("schedule", "[]"),
+        ("wall.max_step_displacement", "1000"),
+        ("wall.correction.refresh", "blocking"),
+    ]);
     let mut runner = Runner::<2>::new(&base).unwrap();
     let far = |x: f64, _y: f64| x > 0.15;
     let before_far = grid_values(runner.simulation(), far);

@@ -260,9 +260,38 @@ fn free_running_frames_and_parameter_change() {
     let w = &st["wall_updates"];
     assert_eq!(w["updates"], 4, "{st}");
     assert_eq!(w["limited_steps"], 3, "{st}");
+    // The change was stepped at once on the estimate of C_m; the exact values follow from
+    // the refresh thread, and no step waits for them (`when_ready` under serve).
+    assert!(
+        st["last_update"]["nodes_estimated"].as_u64().unwrap() > 0,
+        "{st}"
+    );
+    let t_exact = Instant::now();
+    let st = loop {
+        let st = json_of(&recv(&stats));
+        if st["wall_updates"]["exact_arrivals"].as_u64().unwrap() >= 1
+            && st["wall_updates"]["correction"] == "exact"
+        {
+            break st;
+        }
+        assert!(
+            t_exact.elapsed() < Duration::from_secs(60),
+            "no exact C_m: {st}"
+        );
+    };
+    let w = &st["wall_updates"];
     assert!(w["recomputes"].as_u64().unwrap() >= 1, "{st}");
     assert!(w["nodes_recomputed"].as_u64().unwrap() > 0, "{st}");
-    assert!(st["last_update"]["recompute_seconds"].as_f64().unwrap() > 0.0);
+    assert_eq!(
+        w["refresh_wait_seconds"], 0.0,
+        "a step waited for the refresh: {st}"
+    );
+    eprintln!(
+        "exact C_m after {:.3} s (refresh latency {} s, largest |C_est - C_exact| {})",
+        t_exact.elapsed().as_secs_f64(),
+        w["last_refresh_latency"],
+        w["last_estimate_gap"]
+    );
     for key in [
         "step",
         "time",

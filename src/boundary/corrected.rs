@@ -137,13 +137,28 @@ impl<const D: usize> CorrectionGrid<D> {
         F: ImplicitField<D>,
         G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
     {
+        let values = self.node_values(wall, distance, ctx, ids.to_vec());
+        self.apply(&values);
+    }
+
+    /// The values of the nodes `ids` from the dummies of `ctx` (the grid is not changed).
+    fn node_values<F, G>(
+        &self,
+        wall: &F,
+        distance: &G,
+        ctx: &NodeContext<'_, D>,
+        ids: Vec<usize>,
+    ) -> NodeValues
+    where
+        F: ImplicitField<D>,
+        G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
+    {
         let re = ctx.table.re();
         let h = self.h;
-        let this = &*self;
         let out: Vec<(FlatWallValues, f64)> = ids
             .par_iter()
             .map(|&idx| {
-                let x = this.node(idx);
+                let x = self.node(idx);
                 let f = wall.value(&x);
                 let (d, n) = distance(&x);
                 if !d.is_finite() || n.norm_squared() == 0.0 {
@@ -166,8 +181,18 @@ impl<const D: usize> CorrectionGrid<D> {
                 (v, s)
             })
             .collect();
-        for (&idx, (v, s)) in ids.iter().zip(out) {
-            self.values[idx] = v;
+        let (values, distances) = out.into_iter().unzip();
+        NodeValues {
+            ids,
+            values,
+            distances,
+        }
+    }
+
+    /// Write node values computed by [`CorrectionGrid::region_values`] or [`CorrectionGrid::estimate`].
+    pub fn apply(&mut self, v: &NodeValues) {
+        for ((&idx, val), &s) in v.ids.iter().zip(&v.values).zip(&v.distances) {
+            self.values[idx] = *val;
             self.node_distance[idx] = s;
         }
     }
@@ -203,11 +228,12 @@ impl<const D: usize> CorrectionGrid<D> {
             .collect()
     }
 
-    /// Recompute `C_m` at the nodes inside `region` from `dummies` placed for the changed
-    /// wall (they must cover `region` grown by `re`); returns the number of nodes redone.
+    /// The values of the nodes inside `region` from `dummies` placed for the changed wall
+    /// (they must cover `region` grown by `re`), without writing them ([`CorrectionGrid::apply`]
+    /// does): a refresh off the stepping thread computes them from a shared grid.
     #[allow(clippy::too_many_arguments)]
-    pub fn refresh<F, G>(
-        &mut self,
+    pub fn region_values<F, G>(
+        &self,
         wall: &F,
         distance: G,
         table: &FlatWallTable,
@@ -217,7 +243,7 @@ impl<const D: usize> CorrectionGrid<D> {
         calibration: &FlatCalibration,
         width: f64,
         l: f64,
-    ) -> usize
+    ) -> NodeValues
     where
         F: ImplicitField<D>,
         G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
@@ -226,8 +252,65 @@ impl<const D: usize> CorrectionGrid<D> {
             .filter(|&idx| region.contains(&self.node(idx)))
             .collect();
         let ctx = NodeContext::new(table, dummies, band, calibration, width, l);
-        self.compute_nodes(wall, &distance, &ctx, &ids);
-        ids.len()
+        self.node_values(wall, &distance, &ctx, ids)
+    }
+
+    /// The immediate estimate for a changed wall: each node whose signed distance moved by
+    /// more than `tolerance` (within `reach` of the wall before or after) takes this grid's
+    /// value at the point `x' = x + (s - s_m) n` whose distance to the wall this grid was
+    /// computed for is the node's new distance `s` (`s_m` the old one). `C` depends on the
+    /// distance and the wall's curvature (Kanetsuki & Nakata, Sec. 2.2), and the curvature
+    /// near `x'` is the old wall's near `x`: exact for a wall moved along its normal without
+    /// bending (a translated plane, a circle's centre moved along the normal), close for
+    /// small changes of curvature (a radius step of 0.5%: see `docs/method.md`).
+    pub fn estimate<F, G>(&self, wall: &F, distance: &G, reach: f64, tolerance: f64) -> NodeValues
+    where
+        F: ImplicitField<D>,
+        G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
+    {
+        let out: Vec<(usize, FlatWallValues, f64)> = (0..self.values.len())
+            .into_par_iter()
+            .filter_map(|idx| {
+                let x = self.node(idx);
+                let (d, n) = distance(&x);
+                let s = if wall.value(&x) > 0.0 { d } else { -d };
+                let old = self.node_distance[idx];
+                if !(s.abs() < reach || old.abs() < reach) {
+                    return None;
+                }
+                let diff = s - old;
+                if diff.abs() <= tolerance {
+                    return None;
+                }
+                if !diff.is_finite() || n.norm_squared() == 0.0 {
+                    // No distance to move by: the flat wall's value.
+                    return Some((idx, FlatWallValues::ones(), s));
+                }
+                Some((idx, self.eval_all(&(x + n * diff)), s))
+            })
+            .collect();
+        let mut v = NodeValues::default();
+        for (idx, val, s) in out {
+            v.ids.push(idx);
+            v.values.push(val);
+            v.distances.push(s);
+        }
+        v
+    }
+
+    /// How far this grid's wall number density is from `other`'s (of the same geometry):
+    /// the largest `|C - C_other| W(s)` over the nodes in front of the wall (`s` the
+    /// distance `other` is for), over the flat wall's `W(0)`. `C` alone is no measure far
+    /// from the wall, where `W` and so the weight of `C` vanish.
+    pub fn max_gap(&self, other: &Self, table: &FlatWallTable) -> f64 {
+        let w0 = table.density(0.0);
+        self.values
+            .iter()
+            .zip(&other.values)
+            .zip(&other.node_distance)
+            .filter(|(_, &s)| s >= 0.0 && s < table.re())
+            .map(|((a, b), &s)| (a.density - b.density).abs() * table.density(s) / w0)
+            .fold(0.0, f64::max)
     }
 
     /// The box of the grid.
@@ -363,6 +446,15 @@ impl<const D: usize> CorrectionGrid<D> {
         }
         h
     }
+}
+
+/// Values of some grid nodes (from [`CorrectionGrid::region_values`] or
+/// [`CorrectionGrid::estimate`]): node index, ratios, and the signed distance they are for.
+#[derive(Clone, Debug, Default)]
+pub struct NodeValues {
+    pub ids: Vec<usize>,
+    pub values: Vec<FlatWallValues>,
+    pub distances: Vec<f64>,
 }
 
 /// A [`CorrectionGrid`] as plain numbers: node values flattened five per node

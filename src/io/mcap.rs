@@ -84,7 +84,8 @@ const WALL_UPDATE_SCHEMA: &str = r#"{
     "params": {"type": "array", "items": {"type": "array", "prefixItems": [{"type": "string"}, {"type": "number"}]},
                "description": "every parameter after the change, as [name, value]"},
     "nodes_recomputed": {"type": "integer", "description": "C_m grid nodes recomputed (0: none, or the flat model)"},
-    "recompute_seconds": {"type": "number"}
+    "recompute_seconds": {"type": "number"},
+    "nodes_estimated": {"type": "integer", "description": "C_m grid nodes given the immediate estimate while the exact values are refreshed off the stepping thread"}
   }
 }"#;
 

@@ -227,6 +227,17 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     pub fn correction(&self) -> Option<&CorrectionGrid<D>> {
         self.correction.as_deref()
     }
+    /// The settings the simulation was built with: the case's `dt`, not the step's (which
+    /// the CFL limit or the step guard may have made smaller).
+    pub fn case_settings(&self) -> Settings<D> {
+        let mut s = self.settings.clone();
+        s.dt = self.dt_max;
+        s
+    }
+    /// The `C_m` grid as shared (a saved state holds the same one).
+    pub fn correction_arc(&self) -> Option<&Arc<CorrectionGrid<D>>> {
+        self.correction.as_ref()
+    }
     pub fn particles(&self) -> &Particles<D> {
         &self.particles
     }
@@ -291,6 +302,16 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         }
         self.reset_wall_cache();
         self.update_wall_samples();
+    }
+
+    /// Replace the `C_m` grid of the unchanged wall (the exact values of a refresh that ran
+    /// off the stepping thread); the next step uses it.
+    pub fn set_correction(&mut self, correction: Arc<CorrectionGrid<D>>) {
+        if self.settings.wall_model == WallModelKind::Corrected {
+            self.correction = Some(correction);
+            self.reset_wall_cache();
+            self.update_wall_samples();
+        }
     }
 
     /// Move the wall: `wall` is its state at the end of the next step, `interval` the time
@@ -1199,6 +1220,7 @@ impl<const D: usize> Simulation<D, crate::geometry::Wall<D>> {
                 .map(|(d, v)| (d.name.clone(), v))
                 .collect(),
             correction: self.correction.clone(),
+            refresh: Default::default(),
         }
     }
 

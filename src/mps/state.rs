@@ -14,7 +14,8 @@ use super::wall_terms::{Extra, WallSample};
 use super::Particles;
 use crate::boundary::corrected::GridParts;
 use crate::boundary::{CorrectionGrid, FlatWallValues};
-use crate::geometry::{Vector, MAX_SURFACES};
+use crate::geometry::{Aabb, Vector, MAX_SURFACES};
+use crate::wall_driver::{PendingRefresh, RefreshState};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -31,6 +32,9 @@ pub struct SimState<const D: usize> {
     pub params: Vec<(String, f64)>,
     /// The corrected model's `C_m` grid (shared with the simulation, not copied).
     pub correction: Option<Arc<CorrectionGrid<D>>>,
+    /// The wall driver's refresh of `C_m` off the stepping thread: the last exact grid
+    /// and the refresh under way (filled by the runner; see `src/wall_driver/refresh.rs`).
+    pub refresh: RefreshState<D>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -42,7 +46,7 @@ pub enum StateError {
 }
 
 /// Format version of [`SimState::to_bytes`].
-const FORMAT: u32 = 2;
+const FORMAT: u32 = 3;
 
 /// The serialised form: every vector flattened.
 #[derive(Serialize, Deserialize)]
@@ -62,6 +66,19 @@ struct Flat {
     wall_samples: Vec<f64>,
     params: Vec<(String, f64)>,
     correction: Option<GridParts>,
+    /// The last exact grid when it differs from `correction` (an estimate is in use).
+    exact: Option<GridParts>,
+    /// The refresh under way.
+    refresh_job: Option<FlatRefresh>,
+}
+
+/// A [`PendingRefresh`] flattened.
+#[derive(Serialize, Deserialize)]
+struct FlatRefresh {
+    params: Vec<(String, f64)>,
+    started: usize,
+    min: Vec<f64>,
+    max: Vec<f64>,
 }
 
 /// Numbers per wall sample: distance, normal, correction and the five sums, then each
@@ -136,6 +153,16 @@ impl<const D: usize> SimState<D> {
             wall_samples: ws,
             params: self.params.clone(),
             correction: self.correction.as_ref().map(|g| g.to_parts()),
+            exact: match (&self.refresh.exact, &self.correction) {
+                (Some(e), Some(g)) if Arc::ptr_eq(e, g) => None,
+                (e, _) => e.as_ref().map(|g| g.to_parts()),
+            },
+            refresh_job: self.refresh.job.as_ref().map(|j| FlatRefresh {
+                params: j.params.clone(),
+                started: j.started,
+                min: j.region.min.iter().copied().collect(),
+                max: j.region.max.iter().copied().collect(),
+            }),
         };
         postcard::to_allocvec(&flat).expect("a state always serialises")
     }
@@ -183,10 +210,27 @@ impl<const D: usize> SimState<D> {
                 }
             })
             .collect();
-        let correction = match f.correction {
-            Some(g) => Some(Arc::new(
-                CorrectionGrid::from_parts(g).map_err(StateError::Inconsistent)?,
-            )),
+        let grid = |g: Option<GridParts>| -> Result<_, StateError> {
+            g.map(|g| CorrectionGrid::from_parts(g).map(Arc::new))
+                .transpose()
+                .map_err(StateError::Inconsistent)
+        };
+        let correction = grid(f.correction)?;
+        let exact = grid(f.exact)?.or_else(|| correction.clone());
+        let job = match f.refresh_job {
+            Some(j) if j.min.len() == D && j.max.len() == D => Some(PendingRefresh {
+                params: j.params,
+                started: j.started,
+                region: Aabb::new(
+                    Vector::<D>::from_column_slice(&j.min),
+                    Vector::<D>::from_column_slice(&j.max),
+                ),
+            }),
+            Some(_) => {
+                return Err(StateError::Inconsistent(
+                    "the refresh region is not of the state's dimension".into(),
+                ))
+            }
             None => None,
         };
         Ok(Self {
@@ -204,6 +248,7 @@ impl<const D: usize> SimState<D> {
             wall_samples,
             params: f.params,
             correction,
+            refresh: RefreshState { exact, job },
         })
     }
 }

@@ -104,8 +104,14 @@ pub(super) fn driver<const D: usize>(
     setup: &Setup<D>,
     sim: &Simulation<D, Wall<D>>,
     precompute: Option<&Precomputation>,
-) -> WallDriver {
+) -> WallDriver<D> {
     let plan = precompute.map(|p| (p.settings.clone(), p.calibration.clone()));
-    WallDriver::new(sim, setup.schedule.clone(), plan, setup.recompute_tolerance)
-        .with_max_step(setup.max_step_displacement)
+    WallDriver::new(
+        sim,
+        setup.schedule.clone(),
+        plan,
+        setup.recompute_tolerance,
+        setup.refresh,
+    )
+    .with_max_step(setup.max_step_displacement)
 }

@@ -101,7 +101,7 @@ fn sink_of_dimension<const D: usize>(s: Box<dyn AnyDimSink>) -> Box<dyn Sink<D>>
 /// Steps a simulation and feeds its sinks.
 pub struct Runner<const D: usize> {
     sim: Simulation<D, Wall<D>>,
-    driver: WallDriver,
+    driver: WallDriver<D>,
     sinks: Vec<Box<dyn Sink<D>>>,
     tally: StepTally,
     info: RunInfo,
@@ -148,11 +148,15 @@ impl<const D: usize> Runner<D> {
 
     /// A runner of `scene` continuing from a saved `state` (of a run of the same case):
     /// its steps give the same bits as the run the state was saved from.
-    pub fn restore(scene: &Scene, state: SimState<D>) -> Result<Self, RunError> {
+    pub fn restore(scene: &Scene, mut state: SimState<D>) -> Result<Self, RunError> {
         let setup = scene.build::<D>()?;
+        let refresh = std::mem::take(&mut state.refresh);
         let sim = Simulation::restore(setup.settings.clone(), setup.wall.clone(), state)?;
         let pre = build::recompute_plan(&setup, &sim);
-        let driver = build::driver(&setup, &sim, pre.as_ref());
+        let mut driver = build::driver(&setup, &sim, pre.as_ref());
+        driver
+            .restore_refresh(refresh, sim.wall(), sim.correction_arc())
+            .map_err(RunError::Wall)?;
         Ok(Self::assemble(scene, setup, sim, driver, None))
     }
 
@@ -166,7 +170,7 @@ impl<const D: usize> Runner<D> {
         scene: &Scene,
         setup: crate::scene::Setup<D>,
         sim: Simulation<D, Wall<D>>,
-        driver: WallDriver,
+        driver: WallDriver<D>,
         precompute: Option<PrecomputeSummary>,
     ) -> Self {
         let s = sim.settings();
@@ -322,20 +326,28 @@ impl<const D: usize> Runner<D> {
 
     /// The state at this step boundary (queued parameter changes are not part of it).
     pub fn state(&self) -> SimState<D> {
-        self.sim.state()
+        let mut s = self.sim.state();
+        s.refresh = self.driver.refresh_state();
+        s
     }
 
     /// Continue from `state`, a state of this run saved earlier or later (an FMU master's
     /// rollback, `fmi3SetFMUState`): the simulation is rebuilt from it in place, keeping the
     /// wall driver and its recompute plan, and queued changes are dropped. A run ended by a
     /// failed step steps again, unless its sinks were finished (they would not take more).
-    pub fn set_state(&mut self, state: SimState<D>) -> Result<(), RunError> {
+    pub fn set_state(&mut self, mut state: SimState<D>) -> Result<(), RunError> {
         if self.ended.is_some() && !self.sinks.is_empty() {
             let why = self.failure.clone().unwrap_or_else(|| "finished".into());
             return Err(RunError::Ended(why));
         }
-        let settings = self.sim.settings().clone();
+        // (The case's dt: the dt the step guard regrows to is the case's, not the one the
+        // run had when it rolled back.)
+        let settings = self.sim.case_settings();
+        let refresh = std::mem::take(&mut state.refresh);
         self.sim = Simulation::restore(settings, self.sim.wall().clone(), state)?;
+        self.driver
+            .restore_refresh(refresh, self.sim.wall(), self.sim.correction_arc())
+            .map_err(RunError::Wall)?;
         self.pending.clear();
         self.ended = None;
         self.failure = None;

@@ -41,6 +41,8 @@ pub struct Setup<const D: usize> {
     pub schedule: Vec<(String, crate::schedule::Motion, f64)>,
     /// A wall change recomputes `C_m` where a node's wall distance moved more than this [m].
     pub recompute_tolerance: f64,
+    /// When a changed wall's exact `C_m` replaces the estimate.
+    pub refresh: crate::wall_driver::RefreshPolicy,
     /// The largest wall displacement of one step [m] (`wall.max_step_displacement` times l).
     pub max_step_displacement: f64,
     /// The outputs the case file asks for.
@@ -430,6 +432,10 @@ impl Scene {
             .collect();
         Ok(Setup {
             recompute_tolerance: c.wall.correction.recompute_tolerance * l,
+            refresh: crate::wall_driver::RefreshPolicy {
+                mode: c.wall.correction.refresh.unwrap_or_default(),
+                lag: c.wall.correction.refresh_lag,
+            },
             max_step_displacement: c.wall.max_step_displacement * l,
             output: plan::OutputPlan::of(self),
             settings,

@@ -406,6 +406,19 @@ pub struct CorrectionSection {
     /// `l`) since their value was computed are recomputed, with their neighbourhood.
     #[serde(default = "default_recompute_tolerance")]
     pub recompute_tolerance: f64,
+    /// When the exact `C_m` of a changed wall replaces the immediate estimate: `lagged`
+    /// (`refresh_lag` steps after the refresh started), `when_ready` (as soon as it is
+    /// done), `blocking` (before the step). Unset: `lagged`, and `when_ready` under
+    /// `imps serve`.
+    #[serde(default)]
+    pub refresh: Option<crate::wall_driver::RefreshMode>,
+    /// Steps from a refresh's start to its merge in `lagged` mode.
+    #[serde(default = "default_refresh_lag")]
+    pub refresh_lag: usize,
+}
+
+fn default_refresh_lag() -> usize {
+    50
 }
 
 fn default_recompute_tolerance() -> f64 {
@@ -429,6 +442,8 @@ impl Default for CorrectionSection {
             calibrate: true,
             smoothing: default_smoothing(),
             recompute_tolerance: default_recompute_tolerance(),
+            refresh: None,
+            refresh_lag: default_refresh_lag(),
         }
     }
 }

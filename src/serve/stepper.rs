@@ -19,6 +19,7 @@ use crate::io::summary::Summary;
 use crate::io::AnyDimSink;
 use crate::runner::{RunError, Runner};
 use crate::scene::Scene;
+use crate::wall_driver::RefreshMode;
 use crate::wall_driver::WallUpdateStats;
 use serde::Serialize;
 use serde_json::json;
@@ -412,7 +413,15 @@ fn serve_dim<const D: usize>(
     on_ready: impl FnOnce(&Ready),
 ) -> Result<ServeSummary, ServeError> {
     let keys = KeySpace::new(&opts.name).map_err(ServeError::Name)?;
-    let mut runner = Runner::<D>::new(scene)?;
+    // A live run never waits for a changed wall's exact C_m: unless the case says
+    // otherwise, it is merged as soon as it is done (wall.correction.refresh).
+    let mut live = scene.clone();
+    live.case
+        .wall
+        .correction
+        .refresh
+        .get_or_insert(RefreshMode::WhenReady);
+    let mut runner = Runner::<D>::new(&live)?;
     if let Some(flag) = &opts.interrupt {
         runner.set_interrupt(flag.clone());
     }

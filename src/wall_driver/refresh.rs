@@ -1,0 +1,229 @@
+//! The exact `C_m` of a changed wall, computed off the stepping thread.
+//!
+//! A wall change is stepped at once with an estimate ([`CorrectionGrid::estimate`]: each
+//! moved node takes the last exact grid's value at its new distance), while a refresh job
+//! places fresh dummies near the moved part of the wall and recomputes those nodes
+//! (Kanetsuki & Nakata, Sec. 2.2 and 3) on a thread of its own. Its values are merged into
+//! the exact grid at a step boundary, and the grid the steps use is that exact grid again
+//! (or, if the wall has moved on meanwhile, the estimate from it for the wall as it is now,
+//! with the next job started). [`RefreshMode`] says when the merge happens: `lagged` at a
+//! fixed number of steps after the job started (the run's results do not depend on the
+//! machine's speed: the step waits for a job that is late), `when_ready` at the first step
+//! boundary after the job is done (live front ends: the run never waits), `blocking` on
+//! the stepping thread before the step, as without this module.
+
+use crate::boundary::corrected::NodeValues;
+use crate::boundary::dummy::place_dummies;
+use crate::boundary::{CorrectionGrid, FlatCalibration, FlatWallTable, PrecomputeSettings};
+use crate::geometry::{Aabb, Vector, Wall};
+use crate::mps::wall_terms::wall_distance;
+use crate::mps::DistanceEstimate;
+use serde::{Deserialize, Serialize};
+use std::sync::mpsc::{self, Receiver, TryRecvError};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// When the exact `C_m` of a changed wall replaces the estimate (`wall.correction.refresh`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RefreshMode {
+    /// `wall.correction.refresh_lag` steps after the refresh started; the step waits for a
+    /// refresh that is not done by then. Reproducible: `imps run`, `imps resume`, the FMU.
+    #[default]
+    Lagged,
+    /// At the first step boundary after the refresh is done; no step ever waits, but when
+    /// it arrives depends on the machine: `imps serve`.
+    WhenReady,
+    /// Before the step, on the stepping thread: the changed wall's first step already has
+    /// the exact values.
+    Blocking,
+}
+
+impl RefreshMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            RefreshMode::Lagged => "lagged",
+            RefreshMode::WhenReady => "when_ready",
+            RefreshMode::Blocking => "blocking",
+        }
+    }
+}
+
+/// What a refresh needs besides the wall and the grid (the corrected model's plan).
+#[derive(Clone)]
+pub(super) struct Plan {
+    pub table: FlatWallTable,
+    pub settings: PrecomputeSettings,
+    pub calibration: FlatCalibration,
+    pub distance: DistanceEstimate,
+}
+
+impl Plan {
+    /// The run's wall distance and normal at `x` (unsigned).
+    pub fn distance<'a, const D: usize>(
+        &self,
+        wall: &'a Wall<D>,
+    ) -> impl Fn(&Vector<D>) -> (f64, Vector<D>) + Sync + 'a {
+        let (est, tol) = (self.distance, 1e-6 * self.settings.dummy.spacing);
+        move |x: &Vector<D>| {
+            let (d, n) = wall_distance(wall, x, est, tol);
+            (d.abs(), n)
+        }
+    }
+
+    /// How far from the wall a node's value matters: the kernel's reach plus the dummy
+    /// layer behind the wall.
+    pub fn reach(&self) -> f64 {
+        self.table.re() + self.settings.dummy.thickness
+    }
+
+    /// The box of nodes a refresh recomputes around the moved nodes `ids`: every node
+    /// within the kernel's reach of them sees other dummies.
+    pub fn region<const D: usize>(
+        &self,
+        grid: &CorrectionGrid<D>,
+        ids: &[usize],
+    ) -> Option<Aabb<D>> {
+        let b = grid.nodes_box(ids)?;
+        let s = &self.settings;
+        Some(clip(
+            &b.inflated(self.table.re() + s.smoothing + s.grid_spacing),
+            &grid.extent(),
+        ))
+    }
+
+    /// Fresh dummies for `wall` around `region`, and the exact values of the nodes in it.
+    pub fn compute<const D: usize>(
+        &self,
+        wall: &Wall<D>,
+        grid: &CorrectionGrid<D>,
+        region: &Aabb<D>,
+    ) -> Done {
+        let t0 = Instant::now();
+        let s = &self.settings;
+        let dummy_box = region.inflated(s.dummy.thickness + self.table.re() + s.smoothing);
+        let dummies = place_dummies(wall, &dummy_box, &s.dummy, s.arrangement);
+        let all: Vec<Vector<D>> = dummies.all().copied().collect();
+        let values = grid.region_values(
+            wall,
+            self.distance(wall),
+            &self.table,
+            &all,
+            region,
+            s.band,
+            &self.calibration,
+            s.smoothing,
+            s.dummy.spacing,
+        );
+        Done {
+            values,
+            dummies: all.len(),
+            seconds: t0.elapsed().as_secs_f64(),
+        }
+    }
+}
+
+/// A finished refresh.
+pub(super) struct Done {
+    pub values: NodeValues,
+    pub dummies: usize,
+    /// Seconds the refresh computed for.
+    pub seconds: f64,
+}
+
+/// A refresh under way on the refresh thread.
+pub(super) struct Job<const D: usize> {
+    /// The wall parameters it computes the values for.
+    pub params: Vec<(String, f64)>,
+    /// The step boundary it started at.
+    pub started: usize,
+    pub region: Aabb<D>,
+    pub since: Instant,
+    done: Receiver<Done>,
+}
+
+impl<const D: usize> Job<D> {
+    /// Start a refresh of `region` for `wall` on `pool`.
+    pub fn start(
+        pool: &rayon::ThreadPool,
+        plan: &Plan,
+        wall: &Wall<D>,
+        grid: Arc<CorrectionGrid<D>>,
+        region: Aabb<D>,
+        started: usize,
+    ) -> Self {
+        let (tx, rx) = mpsc::channel();
+        let (plan, job_wall) = (plan.clone(), wall.clone());
+        pool.spawn(move || {
+            // The receiver is gone when the run rolled back or ended: nothing to tell.
+            let _ = tx.send(plan.compute(&job_wall, &grid, &region));
+        });
+        Self {
+            params: params_of(wall),
+            started,
+            region,
+            since: Instant::now(),
+            done: rx,
+        }
+    }
+
+    /// The result if the job is done.
+    pub fn try_done(&self) -> Option<Done> {
+        match self.done.try_recv() {
+            Ok(d) => Some(d),
+            Err(TryRecvError::Empty) => None,
+            Err(TryRecvError::Disconnected) => panic!("the C_m refresh thread panicked"),
+        }
+    }
+
+    /// The result, waiting for it.
+    pub fn wait(&self) -> Done {
+        self.done.recv().expect("the C_m refresh thread panicked")
+    }
+}
+
+/// The wall's parameters by name.
+pub(super) fn params_of<const D: usize>(wall: &Wall<D>) -> Vec<(String, f64)> {
+    wall.params()
+        .iter()
+        .map(|(d, v)| (d.name.clone(), v))
+        .collect()
+}
+
+/// The refresh thread: one worker besides the run's threads, so a refresh never takes a
+/// stepping thread and the run's thread count does not change its results.
+pub(super) fn pool() -> Arc<rayon::ThreadPool> {
+    Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .thread_name(|_| "imps-cm-refresh".into())
+            .build()
+            .expect("a thread for the C_m refresh"),
+    )
+}
+
+/// The refresh part of a saved state: the last exact grid and the refresh under way
+/// (started again, with the same inputs, when the state is restored).
+#[derive(Clone, Debug, Default)]
+pub struct RefreshState<const D: usize> {
+    pub exact: Option<Arc<CorrectionGrid<D>>>,
+    pub job: Option<PendingRefresh<D>>,
+}
+
+/// A refresh under way, as a saved state keeps it.
+#[derive(Clone, Debug)]
+pub struct PendingRefresh<const D: usize> {
+    /// The wall parameters it computes the values for.
+    pub params: Vec<(String, f64)>,
+    /// The step boundary it started at.
+    pub started: usize,
+    /// The box of grid nodes it recomputes.
+    pub region: Aabb<D>,
+}
+
+/// `a` clipped to `b`.
+fn clip<const D: usize>(a: &Aabb<D>, b: &Aabb<D>) -> Aabb<D> {
+    let lo = Vector::<D>::from_fn(|k, _| a.min[k].max(b.min[k]));
+    let hi = Vector::<D>::from_fn(|k, _| a.max[k].min(b.max[k]));
+    Aabb::new(lo, hi)
+}
