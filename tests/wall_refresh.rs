@@ -16,11 +16,17 @@ const LAG: usize = 20;
 const MOVE: f64 = 0.004;
 
 fn scene(mode: &str) -> Scene {
+    scene_with(mode, "fresh")
+}
+
+/// The piston tank with the refresh `mode` and the refresh's `dummies` (`fresh`, `follow`).
+fn scene_with(mode: &str, dummies: &str) -> Scene {
     let o: Vec<(String, String)> = [
         ("schedule", "[]"),
         ("wall.max_step_displacement", "1.0"),
         ("wall.correction.refresh", mode),
         ("wall.correction.refresh_lag", &LAG.to_string()),
+        ("wall.correction.refresh_dummies", dummies),
     ]
     .iter()
     .map(|(k, v)| (k.to_string(), v.to_string()))
@@ -31,7 +37,11 @@ fn scene(mode: &str) -> Scene {
 /// A runner of `mode` that took 10 steps and then the piston's change (applied by the next
 /// step).
 fn changed(mode: &str) -> Runner<2> {
-    let mut r = Runner::<2>::new(&scene(mode)).unwrap();
+    changed_in(&scene(mode))
+}
+
+fn changed_in(scene: &Scene) -> Runner<2> {
+    let mut r = Runner::<2>::new(scene).unwrap();
     r.run_steps(10).unwrap();
     r.set_params(&[("piston".to_string(), MOVE)]).unwrap();
     r
@@ -113,35 +123,156 @@ fn when_ready_never_waits_and_merges_the_blocking_values() {
 
 #[test]
 fn a_state_saved_during_a_refresh_continues_bit_for_bit() {
-    let mut r = changed("lagged");
-    r.run_steps(LAG / 2).unwrap();
-    let state = r.state();
-    assert!(state.refresh.job.is_some(), "no refresh under way");
-    let bytes = state.to_bytes();
-    let mut resumed = Runner::<2>::restore(
-        &scene("lagged"),
-        imps::mps::SimState::from_bytes(&bytes).unwrap(),
-    )
-    .unwrap();
-    assert_eq!(resumed.wall_stats().correction, CorrectionSource::Estimate);
-    r.run_steps(LAG).unwrap();
-    resumed.run_steps(LAG).unwrap();
-    assert_eq!(resumed.wall_stats().correction, CorrectionSource::Exact);
-    assert_eq!(grid(&resumed), grid(&r));
-    assert!(
-        positions(&resumed) == positions(&r),
-        "the resumed run differs"
-    );
+    // With fresh dummies, and with dummies that follow the wall (the state then holds them).
+    for dummies in ["fresh", "follow"] {
+        let scene = scene_with("lagged", dummies);
+        let mut r = changed_in(&scene);
+        r.run_steps(LAG / 2).unwrap();
+        let state = r.state();
+        assert!(state.refresh.job.is_some(), "no refresh under way");
+        assert_eq!(state.refresh.dummies.is_some(), dummies == "follow");
+        let bytes = state.to_bytes();
+        let saved = || imps::mps::SimState::from_bytes(&bytes).unwrap();
+        let mut resumed = Runner::<2>::restore(&scene, saved()).unwrap();
+        assert_eq!(resumed.wall_stats().correction, CorrectionSource::Estimate);
+        // Two refreshes: the one under way, then the next from the dummies it placed.
+        for runner in [&mut r, &mut resumed] {
+            runner.run_steps(LAG).unwrap();
+            runner
+                .set_params(&[("piston".to_string(), 2.0 * MOVE)])
+                .unwrap();
+            runner.run_steps(LAG + 2).unwrap();
+        }
+        assert_eq!(resumed.wall_stats().correction, CorrectionSource::Exact);
+        assert_eq!(resumed.wall_stats().exact_arrivals, 2, "{dummies}");
+        assert_eq!(grid(&resumed), grid(&r), "{dummies}");
+        assert!(
+            positions(&resumed) == positions(&r),
+            "{dummies}: the resumed run differs"
+        );
 
-    // The same through a rollback in place (an FMU's fmi3SetFMUState).
-    let mut rolled = changed("lagged");
-    rolled.run_steps(LAG + 5).unwrap();
-    rolled
-        .set_state(imps::mps::SimState::from_bytes(&bytes).unwrap())
-        .unwrap();
-    rolled.run_steps(LAG).unwrap();
-    assert!(
-        positions(&rolled) == positions(&r),
-        "the rolled-back run differs"
+        // The same through a rollback in place (an FMU's fmi3SetFMUState).
+        let mut rolled = changed_in(&scene);
+        rolled.run_steps(LAG + 5).unwrap();
+        rolled.set_state(saved()).unwrap();
+        rolled.run_steps(LAG).unwrap();
+        rolled
+            .set_params(&[("piston".to_string(), 2.0 * MOVE)])
+            .unwrap();
+        rolled.run_steps(LAG + 2).unwrap();
+        assert!(
+            positions(&rolled) == positions(&r),
+            "{dummies}: the rolled-back run differs"
+        );
+    }
+}
+
+/// How a grid for the changed tight circle is come by.
+#[derive(Clone, Copy, PartialEq)]
+enum Grid {
+    /// Precomputed from scratch for the changed radius.
+    Fresh,
+    /// The changed radius's refresh, its dummies following the wall (`follow`).
+    Refreshed,
+    /// The immediate estimate, before the refresh arrives.
+    Estimate,
+}
+
+/// The tight circle (r = 0.15 m, 3000 relaxation iterations) with its radius changed by
+/// `dr`, its grid come by as `how`, the dummies drawn with `seed`.
+fn circle(dr: f64, seed: u64, how: Grid) -> Runner<2> {
+    let (r, seed) = (format!("{}", 0.15 + dr), seed.to_string());
+    let mode = if how == Grid::Estimate {
+        "lagged"
+    } else {
+        "blocking"
+    };
+    let mut o: Vec<(&str, &str)> = vec![
+        (
+            "effects",
+            r#"["gravity", "collision", "compressibility", "moving_wall"]"#,
+        ),
+        ("wall.max_step_displacement", "100"),
+        ("wall.correction.refresh", mode),
+        ("wall.correction.refresh_dummies", "follow"),
+        ("wall.correction.seed", &seed),
+    ];
+    if how == Grid::Fresh {
+        o.push(("wall.params.radius.value", &r));
+    }
+    let o: Vec<(String, String)> = o
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    let scene = Scene::load(Path::new("cases/hydrostatic_circle_tight.toml"), &o).unwrap();
+    let mut runner = Runner::<2>::new(&scene).unwrap();
+    if how != Grid::Fresh {
+        runner
+            .set_params(&[("radius".to_string(), 0.15 + dr)])
+            .unwrap();
+        runner.apply_pending().unwrap();
+        let want = if how == Grid::Estimate {
+            CorrectionSource::Estimate
+        } else {
+            CorrectionSource::Exact
+        };
+        assert_eq!(runner.wall_stats().correction, want);
+    }
+    runner
+}
+
+/// RMS difference of `C_m` between two grids over the nodes in front of `b`'s wall within
+/// `0.5 l .. 2 l` of it, where the wall terms weigh it most.
+fn rms_difference(a: &Runner<2>, b: &Runner<2>) -> f64 {
+    use imps::geometry::ImplicitField;
+    let wall = b.simulation().wall();
+    let l = b.simulation().settings().spacing;
+    let (ga, gb) = (
+        a.simulation().correction().unwrap(),
+        b.simulation().correction().unwrap(),
     );
+    let (mut sum, mut n) = (0.0, 0);
+    for ((x, ca), (_, cb)) in ga.nodes().zip(gb.nodes()) {
+        let (d, _) = wall.distance_normal(&x);
+        if wall.value(&x) > 0.0 && (0.5 * l..2.0 * l).contains(&d) {
+            sum += (ca - cb).powi(2);
+            n += 1;
+        }
+    }
+    assert!(n > 100, "{n} nodes near the wall");
+    (sum / n as f64).sqrt()
+}
+
+/// Against a precomputation of the changed circle from scratch (seed 2), for a small
+/// (0.7%) and a large (13%) radius change: the estimate and the refresh whose dummies
+/// follow the wall (1000 relaxation iterations, against 3000 from scratch) are as close
+/// to it as another precomputation from scratch (seed 1) is, and the estimate is closer
+/// than the grid of the unchanged wall.
+#[test]
+fn estimate_and_followed_refresh_are_as_good_as_a_fresh_precomputation() {
+    for dr in [0.001, 0.02] {
+        let reference = circle(dr, 2, Grid::Fresh);
+        let rms = |g: Grid| rms_difference(&circle(dr, 1, g), &reference);
+        let noise = rms(Grid::Fresh);
+        let (refreshed, estimate) = (rms(Grid::Refreshed), rms(Grid::Estimate));
+        let unchanged = rms_difference(&circle(0.0, 1, Grid::Fresh), &reference);
+        eprintln!(
+            "radius +{dr}: RMS of C against seed 2: seed 1 {noise:.4}, refreshed {refreshed:.4}, \
+             estimate {estimate:.4}, unchanged wall {unchanged:.4}"
+        );
+        assert!(
+            refreshed < 1.5 * noise,
+            "radius +{dr}: refreshed {refreshed}, seeds {noise}"
+        );
+        assert!(
+            estimate < 1.5 * noise,
+            "radius +{dr}: estimate {estimate}, seeds {noise}"
+        );
+        if dr > 0.01 {
+            assert!(
+                estimate < unchanged,
+                "radius +{dr}: the estimate moved nothing"
+            );
+        }
+    }
 }

@@ -34,6 +34,8 @@ pub struct Precomputed<const D: usize> {
     /// (surface first), kept for logs that show them.
     pub dummies_raw: Vec<Vector<D>>,
     pub dummies: Vec<Vector<D>>,
+    /// How many of `dummies` are on the wall (the rest are behind it).
+    pub surface_count: usize,
 }
 
 /// Place dummies within `region` (the fluid domain's box) and compute `C_m` there.
@@ -51,18 +53,20 @@ where
     let t0 = Instant::now();
     let reach = settings.dummy.thickness + table.re();
     let reach_region = region.inflated(reach);
-    let (dummies_raw, all): (Vec<Vector<D>>, Vec<Vector<D>>) = match settings.arrangement {
-        Arrangement::PoissonRelaxed => {
-            let st = place_dummies_staged(wall, &reach_region, &settings.dummy);
-            let raw = st.surface_raw.iter().chain(&st.volume_raw).copied();
-            let relaxed = st.surface_relaxed.iter().chain(&st.volume_relaxed).copied();
-            (raw.collect(), relaxed.collect())
-        }
-        a => {
-            let d = place_dummies(wall, &reach_region, &settings.dummy, a);
-            (Vec::new(), d.all().copied().collect())
-        }
-    };
+    let (dummies_raw, all, surface_count): (Vec<Vector<D>>, Vec<Vector<D>>, usize) =
+        match settings.arrangement {
+            Arrangement::PoissonRelaxed => {
+                let st = place_dummies_staged(wall, &reach_region, &settings.dummy);
+                let raw = st.surface_raw.iter().chain(&st.volume_raw).copied();
+                let relaxed = st.surface_relaxed.iter().chain(&st.volume_relaxed).copied();
+                let n = st.surface_relaxed.len();
+                (raw.collect(), relaxed.collect(), n)
+            }
+            a => {
+                let d = place_dummies(wall, &reach_region, &settings.dummy, a);
+                (Vec::new(), d.all().copied().collect(), d.surface.len())
+            }
+        };
     let l = settings.dummy.spacing;
     let calibration = calibration::<D>(table, settings);
     let t1 = Instant::now();
@@ -86,6 +90,7 @@ where
         calibration,
         dummies_raw,
         dummies: all,
+        surface_count,
     }
 }
 

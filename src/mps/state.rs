@@ -13,6 +13,7 @@
 use super::wall_terms::{Extra, WallSample};
 use super::Particles;
 use crate::boundary::corrected::GridParts;
+use crate::boundary::dummy::DummyParticles;
 use crate::boundary::{CorrectionGrid, FlatWallValues};
 use crate::geometry::{Aabb, Vector, MAX_SURFACES};
 use crate::wall_driver::{PendingRefresh, RefreshState};
@@ -70,6 +71,10 @@ struct Flat {
     exact: Option<GridParts>,
     /// The refresh under way.
     refresh_job: Option<FlatRefresh>,
+    /// The exact grid's dummies (on the wall, behind it; flattened) and the wall
+    /// parameters they were placed for.
+    dummies: Option<(Vec<f64>, Vec<f64>)>,
+    dummy_params: Vec<(String, f64)>,
 }
 
 /// A [`PendingRefresh`] flattened.
@@ -157,6 +162,12 @@ impl<const D: usize> SimState<D> {
                 (Some(e), Some(g)) if Arc::ptr_eq(e, g) => None,
                 (e, _) => e.as_ref().map(|g| g.to_parts()),
             },
+            dummies: self
+                .refresh
+                .dummies
+                .as_ref()
+                .map(|d| (flatten(&d.surface), flatten(&d.volume))),
+            dummy_params: self.refresh.dummy_params.clone(),
             refresh_job: self.refresh.job.as_ref().map(|j| FlatRefresh {
                 params: j.params.clone(),
                 started: j.started,
@@ -248,7 +259,18 @@ impl<const D: usize> SimState<D> {
             wall_samples,
             params: f.params,
             correction,
-            refresh: RefreshState { exact, job },
+            refresh: RefreshState {
+                exact,
+                job,
+                dummies: match f.dummies {
+                    Some((s, v)) => Some(Arc::new(DummyParticles {
+                        surface: unflatten(&s, "dummies")?,
+                        volume: unflatten(&v, "dummies")?,
+                    })),
+                    None => None,
+                },
+                dummy_params: f.dummy_params,
+            },
         })
     }
 }

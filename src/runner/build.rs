@@ -2,6 +2,7 @@
 //! precomputation (dummy particles, then the `C_m` grid: Kanetsuki & Nakata, Sec. 3 and
 //! 2.2), and the wall driver with its schedule and recompute plan.
 
+use crate::boundary::dummy::DummyParticles;
 use crate::boundary::{
     calibration, precompute, FlatCalibration, FlatWallTable, PrecomputeSettings,
 };
@@ -20,8 +21,9 @@ pub struct Precomputation {
     pub calibration: FlatCalibration,
 }
 
-/// The dummies before relaxation and as used (empty for the flat model).
-pub(super) type Dummies<const D: usize> = (Vec<Vector<D>>, Vec<Vector<D>>);
+/// The dummies before relaxation and as used, surface first (empty for the flat model),
+/// and how many are on the surface.
+pub(super) type Dummies<const D: usize> = (Vec<Vector<D>>, Vec<Vector<D>>, usize);
 
 /// The scene's setup, its simulation, the precomputation and its dummies (corrected
 /// model).
@@ -40,7 +42,7 @@ pub(super) fn build<const D: usize>(
     let mut setup = scene.build::<D>()?;
     let s = &setup.settings;
     let mut pre_summary = None;
-    let mut dummies = (Vec::new(), Vec::new());
+    let mut dummies = (Vec::new(), Vec::new(), 0);
     let correction = match &setup.precompute {
         Some(plan) => {
             let table = FlatWallTable::new::<D>(s.spacing, s.re, s.table_min_distance * s.spacing);
@@ -60,7 +62,7 @@ pub(super) fn build<const D: usize>(
                 settings: plan.settings.clone(),
                 calibration: out.calibration,
             });
-            dummies = (out.dummies_raw, out.dummies);
+            dummies = (out.dummies_raw, out.dummies, out.surface_count);
             Some(out.grid)
         }
         None => None,
@@ -104,6 +106,7 @@ pub(super) fn driver<const D: usize>(
     setup: &Setup<D>,
     sim: &Simulation<D, Wall<D>>,
     precompute: Option<&Precomputation>,
+    dummies: Option<DummyParticles<D>>,
 ) -> WallDriver<D> {
     let plan = precompute.map(|p| (p.settings.clone(), p.calibration.clone()));
     WallDriver::new(
@@ -112,6 +115,7 @@ pub(super) fn driver<const D: usize>(
         plan,
         setup.recompute_tolerance,
         setup.refresh,
+        dummies,
     )
     .with_max_step(setup.max_step_displacement)
 }

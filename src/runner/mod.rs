@@ -16,6 +16,7 @@ pub mod checkpoint;
 
 pub use build::{build_simulation, Precomputation};
 
+use crate::boundary::dummy::DummyParticles;
 use crate::geometry::{Aabb, ParamError, Vector, Wall};
 use crate::io::summary::{PrecomputeSummary, RunFacts, StepTally, Summary};
 use crate::io::{field_names, AnyDimSink, Frame, RunInfo, SceneView, Sink, StepView};
@@ -139,10 +140,15 @@ impl<const D: usize> Runner<D> {
     /// A runner of `scene` from its initial state (with the corrected model's
     /// precomputation).
     pub fn new(scene: &Scene) -> Result<Self, RunError> {
-        let (setup, sim, pre, dummies) = build::build(scene)?;
-        let driver = build::driver(&setup, &sim, pre.as_ref());
+        let (setup, sim, pre, (raw, all, on_wall)) = build::build(scene)?;
+        // The dummies a refresh of a changed wall starts from.
+        let placed = (!all.is_empty()).then(|| DummyParticles {
+            surface: all[..on_wall].to_vec(),
+            volume: all[on_wall..].to_vec(),
+        });
+        let driver = build::driver(&setup, &sim, pre.as_ref(), placed);
         let mut runner = Self::assemble(scene, setup, sim, driver, pre.map(|p| p.summary));
-        (runner.geometry.dummies_raw, runner.geometry.dummies) = dummies;
+        (runner.geometry.dummies_raw, runner.geometry.dummies) = (raw, all);
         Ok(runner)
     }
 
@@ -153,7 +159,7 @@ impl<const D: usize> Runner<D> {
         let refresh = std::mem::take(&mut state.refresh);
         let sim = Simulation::restore(setup.settings.clone(), setup.wall.clone(), state)?;
         let pre = build::recompute_plan(&setup, &sim);
-        let mut driver = build::driver(&setup, &sim, pre.as_ref());
+        let mut driver = build::driver(&setup, &sim, pre.as_ref(), None);
         driver
             .restore_refresh(refresh, sim.wall(), sim.correction_arc())
             .map_err(RunError::Wall)?;

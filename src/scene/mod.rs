@@ -435,6 +435,8 @@ impl Scene {
             refresh: crate::wall_driver::RefreshPolicy {
                 mode: c.wall.correction.refresh.unwrap_or_default(),
                 lag: c.wall.correction.refresh_lag,
+                follow: (c.wall.correction.refresh_dummies == schema::RefreshDummies::Follow)
+                    .then_some(c.wall.correction.refresh_iterations),
             },
             max_step_displacement: c.wall.max_step_displacement * l,
             output: plan::OutputPlan::of(self),

@@ -415,6 +415,26 @@ pub struct CorrectionSection {
     /// Steps from a refresh's start to its merge in `lagged` mode.
     #[serde(default = "default_refresh_lag")]
     pub refresh_lag: usize,
+    /// The dummies of a refresh: `fresh` (placed and relaxed from scratch, as the
+    /// precomputation) or `follow` (the last exact grid's, moved to the changed wall and
+    /// relaxed `refresh_iterations` times; the `poisson` arrangement only).
+    #[serde(default)]
+    pub refresh_dummies: RefreshDummies,
+    #[serde(default = "default_refresh_iterations")]
+    pub refresh_iterations: usize,
+}
+
+/// The dummies of a refresh (`wall.correction.refresh_dummies`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RefreshDummies {
+    #[default]
+    Fresh,
+    Follow,
+}
+
+fn default_refresh_iterations() -> usize {
+    1000
 }
 
 fn default_refresh_lag() -> usize {
@@ -444,6 +464,8 @@ impl Default for CorrectionSection {
             recompute_tolerance: default_recompute_tolerance(),
             refresh: None,
             refresh_lag: default_refresh_lag(),
+            refresh_dummies: RefreshDummies::Fresh,
+            refresh_iterations: default_refresh_iterations(),
         }
     }
 }

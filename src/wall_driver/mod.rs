@@ -23,12 +23,13 @@ mod refresh;
 pub use refresh::{PendingRefresh, RefreshMode, RefreshState};
 
 use crate::boundary::corrected::NodeValues;
+use crate::boundary::dummy::DummyParticles;
 use crate::boundary::{CorrectionGrid, FlatCalibration, PrecomputeSettings};
 use crate::geometry::{ParamError, Wall};
 use crate::mps::wall_terms::wall_distance;
 use crate::mps::{Simulation, WallModelKind};
 use crate::schedule::Motion;
-use refresh::{Job, Plan};
+use refresh::{Done, Job, Plan, Previous};
 use serde::Serialize;
 use std::sync::Arc;
 use std::time::Instant;
@@ -112,6 +113,9 @@ struct Recompute<const D: usize> {
     lag: usize,
     /// The last exact grid (none until the wall first changes: the simulation's grid).
     exact: Option<Arc<CorrectionGrid<D>>>,
+    /// The exact grid's dummies and the wall they were placed for (none when the
+    /// precomputation's are not known: the next refresh places fresh ones).
+    dummies: Option<Previous<D>>,
     job: Option<Job<D>>,
     pool: Option<Arc<rayon::ThreadPool>>,
 }
@@ -121,6 +125,10 @@ struct Recompute<const D: usize> {
 pub struct RefreshPolicy {
     pub mode: RefreshMode,
     pub lag: usize,
+    /// The relaxation iterations of dummies that follow a changed wall
+    /// (`wall.correction.refresh_dummies = "follow"`, `refresh_iterations`); none: fresh
+    /// dummies.
+    pub follow: Option<usize>,
 }
 
 /// Applies wall-parameter changes to a simulation.
@@ -145,6 +153,7 @@ impl<const D: usize> WallDriver<D> {
         precompute: Option<(PrecomputeSettings, FlatCalibration)>,
         tolerance: f64,
         policy: RefreshPolicy,
+        dummies: Option<DummyParticles<D>>,
     ) -> Self {
         let s = sim.settings();
         let recompute = match (s.wall_model, precompute) {
@@ -154,11 +163,15 @@ impl<const D: usize> WallDriver<D> {
                     settings,
                     calibration,
                     distance: s.distance,
+                    follow_iterations: policy.follow.unwrap_or(0),
                 },
                 tolerance,
                 mode: policy.mode,
                 lag: policy.lag,
                 exact: None,
+                dummies: dummies
+                    .filter(|_| policy.follow.is_some())
+                    .map(|d| (sim.wall().clone(), Arc::new(d))),
                 job: None,
                 pool: None,
             }),
@@ -368,6 +381,12 @@ impl<const D: usize> WallDriver<D> {
                 started: j.started,
                 region: j.region,
             }),
+            dummies: rc.dummies.as_ref().map(|(_, d)| d.clone()),
+            dummy_params: rc
+                .dummies
+                .as_ref()
+                .map(|(w, _)| refresh::params_of(w))
+                .unwrap_or_default(),
         }
     }
 
@@ -384,6 +403,16 @@ impl<const D: usize> WallDriver<D> {
         };
         rc.job = None;
         rc.exact = state.exact;
+        rc.dummies = match state.dummies {
+            Some(d) => {
+                let mut w = wall.clone();
+                for (n, v) in &state.dummy_params {
+                    w.set_param(n, *v)?;
+                }
+                Some((w, d))
+            }
+            None => None,
+        };
         self.stats.correction = match (&rc.exact, grid) {
             (Some(e), Some(g)) if !Arc::ptr_eq(e, g) && e.fingerprint() != g.fingerprint() => {
                 CorrectionSource::Estimate
@@ -396,7 +425,7 @@ impl<const D: usize> WallDriver<D> {
                 w.set_param(n, *v)?;
             }
             let pool = rc.pool.get_or_insert_with(refresh::pool).clone();
-            let grid = exact.clone();
+            let (grid, previous) = (exact.clone(), rc.dummies.clone());
             rc.job = Some(Job::start(
                 &pool,
                 &rc.plan,
@@ -404,6 +433,7 @@ impl<const D: usize> WallDriver<D> {
                 grid,
                 job.region,
                 job.started,
+                previous,
             ));
         }
         Ok(())
@@ -429,21 +459,18 @@ impl<const D: usize> Recompute<D> {
             exact
         } else if self.mode == RefreshMode::Blocking {
             let region = self.plan.region(&exact, &est.ids).expect("moved nodes");
-            let done = self.plan.compute(wall, &exact, &region);
+            let done = self
+                .plan
+                .compute(wall, &exact, &region, self.dummies.as_ref());
             // (The local share released, so the grid is written in place unless a saved
             // state holds it.)
             drop(exact);
-            let e = self.exact.as_mut().expect("set above");
-            Arc::make_mut(e).apply(&done.values);
-            stats.recomputes += 1;
-            stats.nodes_recomputed += done.values.ids.len();
-            stats.dummies_placed += done.dummies;
-            stats.last_recompute_seconds = done.seconds;
+            let e = self.merge(&done, wall, stats);
             stats.refresh_wait_seconds += done.seconds;
             update.nodes_recomputed = done.values.ids.len();
             update.recompute_seconds = done.seconds;
             stats.correction = CorrectionSource::Exact;
-            e.clone()
+            e
         } else {
             if self.job.is_none() {
                 self.start(wall, &exact, &est.ids, step);
@@ -480,7 +507,32 @@ impl<const D: usize> Recompute<D> {
             exact.clone(),
             region,
             step,
+            self.dummies.clone(),
         ));
+    }
+
+    /// Merge a finished refresh for `wall`: its values into the exact grid, its dummies
+    /// into the exact grid's. Returns the exact grid.
+    fn merge(
+        &mut self,
+        done: &Done<D>,
+        wall: &Wall<D>,
+        stats: &mut WallUpdateStats,
+    ) -> Arc<CorrectionGrid<D>> {
+        let exact = self
+            .exact
+            .as_mut()
+            .expect("a refresh starts from an exact grid");
+        Arc::make_mut(exact).apply(&done.values);
+        if let Some((_, old)) = &self.dummies {
+            let dummies = done.merged(old);
+            self.dummies = Some((wall.clone(), Arc::new(dummies)));
+        }
+        stats.recomputes += 1;
+        stats.nodes_recomputed += done.values.ids.len();
+        stats.dummies_placed += done.placed.len();
+        stats.last_recompute_seconds = done.seconds;
+        exact.clone()
     }
 
     /// The new grid for `wall` if a refresh was merged.
@@ -504,12 +556,7 @@ impl<const D: usize> Recompute<D> {
         };
         let job = self.job.take().expect("a job");
         let tr = Instant::now();
-        let exact = self
-            .exact
-            .as_mut()
-            .expect("a refresh starts from an exact grid");
-        Arc::make_mut(exact).apply(&done.values);
-        let exact = exact.clone();
+        let exact = self.merge(&done, &job.wall, stats);
         let est = self.estimate(&exact, wall);
         let grid = if est.ids.is_empty() {
             stats.correction = CorrectionSource::Exact;
@@ -522,10 +569,6 @@ impl<const D: usize> Recompute<D> {
         };
         let gap = current.map_or(0.0, |c| c.max_gap(&grid, &self.plan.table));
         let latency = job.since.elapsed().as_secs_f64();
-        stats.recomputes += 1;
-        stats.nodes_recomputed += done.values.ids.len();
-        stats.dummies_placed += done.dummies;
-        stats.last_recompute_seconds = done.seconds;
         stats.exact_arrivals += 1;
         stats.last_estimate_gap = gap;
         stats.max_estimate_gap = stats.max_estimate_gap.max(gap);

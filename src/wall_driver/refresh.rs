@@ -13,7 +13,7 @@
 //! the stepping thread before the step, as without this module.
 
 use crate::boundary::corrected::NodeValues;
-use crate::boundary::dummy::place_dummies;
+use crate::boundary::dummy::{follow_dummies, place_dummies, Arrangement, DummyParticles};
 use crate::boundary::{CorrectionGrid, FlatCalibration, FlatWallTable, PrecomputeSettings};
 use crate::geometry::{Aabb, Vector, Wall};
 use crate::mps::wall_terms::wall_distance;
@@ -56,7 +56,12 @@ pub(super) struct Plan {
     pub settings: PrecomputeSettings,
     pub calibration: FlatCalibration,
     pub distance: DistanceEstimate,
+    /// Relaxation iterations of dummies that follow a changed wall.
+    pub follow_iterations: usize,
 }
+
+/// The dummies a refresh starts from: the wall they were placed for and the dummies.
+pub(super) type Previous<const D: usize> = (Wall<D>, Arc<DummyParticles<D>>);
 
 impl Plan {
     /// The run's wall distance and normal at `x` (unsigned).
@@ -92,18 +97,31 @@ impl Plan {
         ))
     }
 
-    /// Fresh dummies for `wall` around `region`, and the exact values of the nodes in it.
+    /// Dummies for `wall` around `region`, and the exact values of the nodes in it. The
+    /// relaxed arrangement follows the changed wall from `previous` (the dummies of the
+    /// last exact grid, `follow_dummies`); the other arrangements are placed afresh.
     pub fn compute<const D: usize>(
         &self,
         wall: &Wall<D>,
         grid: &CorrectionGrid<D>,
         region: &Aabb<D>,
-    ) -> Done {
+        previous: Option<&Previous<D>>,
+    ) -> Done<D> {
         let t0 = Instant::now();
         let s = &self.settings;
         let dummy_box = region.inflated(s.dummy.thickness + self.table.re() + s.smoothing);
-        let dummies = place_dummies(wall, &dummy_box, &s.dummy, s.arrangement);
-        let all: Vec<Vector<D>> = dummies.all().copied().collect();
+        let placed = match (s.arrangement, previous) {
+            (Arrangement::PoissonRelaxed, Some((old_wall, old))) => follow_dummies(
+                old_wall,
+                wall,
+                old,
+                &dummy_box,
+                &s.dummy,
+                self.follow_iterations,
+            ),
+            _ => place_dummies(wall, &dummy_box, &s.dummy, s.arrangement),
+        };
+        let all: Vec<Vector<D>> = placed.all().copied().collect();
         let values = grid.region_values(
             wall,
             self.distance(wall),
@@ -117,18 +135,35 @@ impl Plan {
         );
         Done {
             values,
-            dummies: all.len(),
+            placed,
+            dummy_box,
             seconds: t0.elapsed().as_secs_f64(),
         }
     }
 }
 
 /// A finished refresh.
-pub(super) struct Done {
+pub(super) struct Done<const D: usize> {
     pub values: NodeValues,
-    pub dummies: usize,
+    /// The dummies it placed, inside `dummy_box`.
+    pub placed: DummyParticles<D>,
+    pub dummy_box: Aabb<D>,
     /// Seconds the refresh computed for.
     pub seconds: f64,
+}
+
+impl<const D: usize> Done<D> {
+    /// `old` with the dummies inside the refreshed box replaced by this refresh's.
+    pub fn merged(&self, old: &DummyParticles<D>) -> DummyParticles<D> {
+        let merge = |old: &[Vector<D>], new: &[Vector<D>]| -> Vec<Vector<D>> {
+            let kept = old.iter().filter(|x| !self.dummy_box.contains(x));
+            kept.chain(new).copied().collect()
+        };
+        DummyParticles {
+            surface: merge(&old.surface, &self.placed.surface),
+            volume: merge(&old.volume, &self.placed.volume),
+        }
+    }
 }
 
 /// A refresh under way on the refresh thread.
@@ -139,7 +174,9 @@ pub(super) struct Job<const D: usize> {
     pub started: usize,
     pub region: Aabb<D>,
     pub since: Instant,
-    done: Receiver<Done>,
+    /// The wall it computes the values for.
+    pub wall: Wall<D>,
+    done: Receiver<Done<D>>,
 }
 
 impl<const D: usize> Job<D> {
@@ -151,24 +188,27 @@ impl<const D: usize> Job<D> {
         grid: Arc<CorrectionGrid<D>>,
         region: Aabb<D>,
         started: usize,
+        previous: Option<Previous<D>>,
     ) -> Self {
         let (tx, rx) = mpsc::channel();
         let (plan, job_wall) = (plan.clone(), wall.clone());
         pool.spawn(move || {
+            let done = plan.compute(&job_wall, &grid, &region, previous.as_ref());
             // The receiver is gone when the run rolled back or ended: nothing to tell.
-            let _ = tx.send(plan.compute(&job_wall, &grid, &region));
+            let _ = tx.send(done);
         });
         Self {
             params: params_of(wall),
             started,
             region,
             since: Instant::now(),
+            wall: wall.clone(),
             done: rx,
         }
     }
 
     /// The result if the job is done.
-    pub fn try_done(&self) -> Option<Done> {
+    pub fn try_done(&self) -> Option<Done<D>> {
         match self.done.try_recv() {
             Ok(d) => Some(d),
             Err(TryRecvError::Empty) => None,
@@ -177,7 +217,7 @@ impl<const D: usize> Job<D> {
     }
 
     /// The result, waiting for it.
-    pub fn wait(&self) -> Done {
+    pub fn wait(&self) -> Done<D> {
         self.done.recv().expect("the C_m refresh thread panicked")
     }
 }
@@ -208,6 +248,10 @@ pub(super) fn pool() -> Arc<rayon::ThreadPool> {
 pub struct RefreshState<const D: usize> {
     pub exact: Option<Arc<CorrectionGrid<D>>>,
     pub job: Option<PendingRefresh<D>>,
+    /// The dummies of the exact grid (what the next refresh starts from) and the wall
+    /// parameters they were placed for.
+    pub dummies: Option<Arc<DummyParticles<D>>>,
+    pub dummy_params: Vec<(String, f64)>,
 }
 
 /// A refresh under way, as a saved state keeps it.

@@ -38,6 +38,7 @@
 //! the part the fluid particles see, is the same (see the flat-wall tests).
 
 pub mod elimination;
+mod follow;
 mod grid;
 mod measure;
 pub mod poisson_disk;
@@ -50,6 +51,8 @@ use crate::geometry::{Aabb, ImplicitField, Vector};
 use crate::rng::SplitMix64;
 use grid::PointGrid;
 use relaxation::RelaxParams;
+
+pub use follow::follow_dummies;
 
 /// Parameters of the placement. [`DummySettings::new`] gives the defaults.
 #[derive(Clone, Debug, PartialEq)]
