@@ -498,6 +498,7 @@ impl<const D: usize> Runner<D> {
     fn step_unchecked(&mut self) -> Result<StepStats, RunError> {
         let t0 = Instant::now();
         self.apply_pending()?;
+        self.driver.count_step();
         let st = self.sim.step()?;
         let secs = t0.elapsed().as_secs_f64();
         self.step_seconds += secs;

@@ -283,11 +283,15 @@ impl<const D: usize> WallDriver<D> {
         sim: &mut Simulation<D, Wall<D>>,
     ) -> Result<Option<WallUpdate>, ParamError> {
         self.poll(sim);
-        let made = self.scheduled(sim);
+        self.scheduled(sim)
+    }
+
+    /// Count the step about to be taken (after [`WallDriver::before_step`]): whether it
+    /// uses an estimate of `C_m`.
+    pub fn count_step(&mut self) {
         if self.stats.correction == CorrectionSource::Estimate {
             self.stats.estimated_steps += 1;
         }
-        made
     }
 
     /// The schedule's change for the coming step.
