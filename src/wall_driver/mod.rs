@@ -47,8 +47,10 @@ pub struct WallUpdateStats {
     pub grid_nodes: usize,
     /// Dummies placed by the recomputes.
     pub dummies_placed: usize,
-    /// Seconds spent finding changed nodes, placing dummies and recomputing.
+    /// Seconds the stepping thread spent on `C_m`: finding the moved nodes and the
+    /// estimate, merging refreshes, and in `blocking` mode the recompute itself.
     pub recompute_seconds: f64,
+    /// Seconds the last refresh computed (on the refresh thread unless `blocking`).
     pub last_recompute_seconds: f64,
     /// Seconds spent building walls and wall velocities.
     pub update_seconds: f64,
