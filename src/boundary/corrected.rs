@@ -197,37 +197,6 @@ impl<const D: usize> CorrectionGrid<D> {
         }
     }
 
-    /// The nodes whose signed distance to `wall` (by `distance`) differs by more than
-    /// `tolerance` from the one their value was computed at: where the wall changed.
-    pub fn changed_nodes<F, G>(
-        &self,
-        wall: &F,
-        distance: &G,
-        reach: f64,
-        tolerance: f64,
-    ) -> Vec<usize>
-    where
-        F: ImplicitField<D>,
-        G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
-    {
-        (0..self.values.len())
-            .into_par_iter()
-            .filter(|&idx| {
-                let x = self.node(idx);
-                let (d, _) = distance(&x);
-                let s = if wall.value(&x) > 0.0 { d } else { -d };
-                let old = self.node_distance[idx];
-                // Nodes beyond the wall's reach before and after do not matter.
-                if !(s.abs() < reach || old.abs() < reach) {
-                    return false;
-                }
-                // A NaN distance counts as changed.
-                let diff = (s - old).abs();
-                diff.is_nan() || diff > tolerance
-            })
-            .collect()
-    }
-
     /// The values of the nodes inside `region` from `dummies` placed for the changed wall
     /// (they must cover `region` grown by `re`), without writing them ([`CorrectionGrid::apply`]
     /// does): a refresh off the stepping thread computes them from a shared grid.

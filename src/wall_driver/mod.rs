@@ -340,24 +340,22 @@ impl<const D: usize> WallDriver<D> {
         let mut update = WallUpdate {
             step: sim.step_count(),
             time: sim.time(),
-            params: wall
-                .params()
-                .iter()
-                .map(|(d, v)| (d.name.clone(), v))
-                .collect(),
+            params: refresh::params_of(&wall),
             ..Default::default()
         };
-        let grid = sim.take_correction();
-        let grid = match (&mut self.recompute, grid) {
+        let tc = Instant::now();
+        let grid = match (&mut self.recompute, sim.take_correction()) {
             (Some(rc), Some(g)) => {
                 let step = sim.step_count();
                 Some(rc.changed(&wall, g, step, &mut self.stats, &mut update))
             }
             (_, g) => g,
         };
+        // (`C_m`'s time is `recompute_seconds`, counted by `changed`.)
+        let c_secs = tc.elapsed().as_secs_f64();
         sim.move_wall(wall, grid, interval);
         self.stats.updates += 1;
-        self.stats.update_seconds += t0.elapsed().as_secs_f64() - update.recompute_seconds;
+        self.stats.update_seconds += t0.elapsed().as_secs_f64() - c_secs;
         Ok(update)
     }
 
