@@ -8,6 +8,7 @@ use exmex::prelude::*;
 use exmex::FlatEx;
 
 use super::params::Params;
+use super::tape::Tape;
 use super::Vector;
 
 /// What one positional `exmex` variable stands for.
@@ -34,6 +35,9 @@ pub struct Expr<const D: usize> {
     f: Box<FlatEx<f64>>, // boxed: a `FlatEx` is ~20 kB of inline small-vectors
     slots: Vec<Slot>,
     partials: Vec<Partial>,
+    /// The expression compiled to a tape (value and gradient in one pass), when it reads
+    /// the text and agrees with `exmex` at the check points.
+    tape: Option<Tape<D>>,
 }
 
 /// Why an expression could not be compiled.
@@ -86,12 +90,62 @@ impl<const D: usize> Expr<D> {
                 },
             })
             .collect();
-        Ok(Self {
+        let names = f.var_names().to_vec();
+        let tape = Tape::compile(text, |name| {
+            let slot = names.iter().position(|n| n == name)?;
+            let coord = match slots[slot] {
+                Slot::Coord(k) => Some(k),
+                Slot::Param(_) => None,
+            };
+            Some((slot, coord))
+        });
+        let mut e = Self {
             text: text.to_string(),
             f: Box::new(f),
             slots,
             partials,
+            tape: None,
+        };
+        e.tape = tape.filter(|t| e.gradient_checks(t, params.values()));
+        Ok(e)
+    }
+
+    /// The check points: a lattice of odd multiples of `1.5 / 7` over `[-1.5, 1.5]^D`,
+    /// shifted per axis so that no point is symmetric.
+    fn check_points() -> impl Iterator<Item = Vector<D>> {
+        (0..64usize).map(|i| {
+            Vector::<D>::from_fn(|k, _| {
+                let m = (i * (2 * k + 3) + 5 * k) % 8;
+                (2.0 * m as f64 - 7.0 + 0.37 * (k as f64 + 1.0)) * 1.5 / 7.0
+            })
         })
+    }
+
+    /// Whether `tape`'s gradient matches the central difference of its value at the check
+    /// points with the parameters' current values (where both are finite): a guard on the
+    /// tape's derivative rules.
+    fn gradient_checks(&self, tape: &Tape<D>, params: &[f64]) -> bool {
+        let mut vars = vec![0.0; self.slots.len()];
+        let mut value = |x: &Vector<D>| {
+            self.fill(x, params, &mut vars);
+            tape.eval(x, &vars)
+        };
+        Self::check_points().all(|x| {
+            let (_, g) = value(&x);
+            (0..D).all(|k| {
+                let h = 1e-6 * x[k].abs().max(1.0);
+                let (mut hi, mut lo) = (x, x);
+                hi[k] += h;
+                lo[k] -= h;
+                let fd = (value(&hi).0 - value(&lo).0) / (hi[k] - lo[k]);
+                close(g[k], fd, 1e-5)
+            })
+        })
+    }
+
+    /// Whether the expression runs on its compiled tape (else on `exmex`).
+    pub fn is_compiled(&self) -> bool {
+        self.tape.is_some()
     }
 
     /// The source text.
@@ -120,8 +174,26 @@ impl<const D: usize> Expr<D> {
         ex.eval(vars).unwrap_or(f64::NAN)
     }
 
-    /// Value and gradient at `x` with the given parameter values.
+    /// Value and gradient at `x` with the given parameter values: from the tape, or from
+    /// `exmex` where the tape's gradient is not finite (a kink, `sqrt` at 0) or there is
+    /// no tape.
     pub fn eval(&self, x: &Vector<D>, params: &[f64]) -> (f64, Vector<D>) {
+        if let Some(tape) = &self.tape {
+            let mut stack = [0.0; 16];
+            if self.slots.len() <= stack.len() {
+                let vars = &mut stack[..self.slots.len()];
+                self.fill(x, params, vars);
+                let (f, g) = tape.eval(x, vars);
+                if g.iter().all(|c| c.is_finite()) {
+                    return (f, g);
+                }
+            }
+        }
+        self.interpreted(x, params)
+    }
+
+    /// [`Expr::eval`] by `exmex`: the value and each partial derivative.
+    fn interpreted(&self, x: &Vector<D>, params: &[f64]) -> (f64, Vector<D>) {
         let n = self.slots.len();
         let mut stack = [0.0; 16];
         let mut heap = Vec::new();
@@ -166,6 +238,11 @@ impl<const D: usize> Expr<D> {
         self.fill(x, params, vars);
         (f_hi - f_lo) / (hi - lo)
     }
+}
+
+/// Whether `p` is within `tol` (relative) of `q`; two non-finite numbers are.
+fn close(p: f64, q: f64, tol: f64) -> bool {
+    (!p.is_finite() && !q.is_finite()) || (p - q).abs() <= tol * (1.0 + q.abs())
 }
 
 impl<const D: usize> PartialEq for Expr<D> {
@@ -235,6 +312,50 @@ mod tests {
         // no coordinate at all
         let e = Expr::<3>::new("a - radius", &p).unwrap();
         assert_eq!(e.eval(&x, p.values()), (1.5, Vector::<3>::zeros()));
+    }
+
+    /// The compiled tape gives `exmex`'s value and gradient away from the check points
+    /// too, with `exmex`'s rule that a unary minus binds before `^` (`-x^2` is `x^2`).
+    #[test]
+    fn the_tape_reads_exmex_expressions_with_their_values() {
+        let p = params();
+        let texts = [
+            "radius^2 - x^2 - y^2 - z^2",
+            "-x^2 + 1 - y / a / 2 * z",
+            "a*sin(x)*cos(y) - z^3 + radius",
+            "exp(-x^2) * y + z / a - 2^a",
+            "abs(x) + max(y, z) - min(radius, x * 0.25)",
+            "atan2(y, x) - z + PI * tanh(z) - log10(a) + x^radius",
+            "sqrt(x^2 + y^2) - radius - -z",
+        ];
+        for text in texts {
+            let e = Expr::<3>::new(text, &p).unwrap();
+            assert!(e.is_compiled(), "`{text}` stayed with exmex");
+            let mut rng = crate::rng::SplitMix64::new(7);
+            for _ in 0..200 {
+                let x = Vector::<3>::from_fn(|_, _| rng.uniform(0.2, 1.0));
+                let (f, _) = e.eval(&x, p.values());
+                let (fi, _) = e.interpreted(&x, p.values());
+                assert!(
+                    (f - fi).abs() <= 1e-12 * (1.0 + fi.abs()),
+                    "`{text}`: {f} vs {fi}"
+                );
+                check_fd(&e, x, p.values());
+            }
+        }
+        // exmex 0.21 reads `sqrt(x^2 + y^2 + 1.5)` as `x^2 + sqrt(y^2 + 1.5)`; the tape
+        // reads it as written.
+        let e = Expr::<3>::new("sqrt(x^2 + y^2 + 1.5) - radius", &p).unwrap();
+        let x = vector![0.4, 0.5, 0.7];
+        assert!((e.eval(&x, p.values()).0 - ((1.91f64).sqrt() - 0.5)).abs() < 1e-15);
+        assert!((e.interpreted(&x, p.values()).0 - (0.16 + (1.75f64).sqrt() - 0.5)).abs() < 1e-15);
+        let e = Expr::<2>::new("-x^2 + 1", &p).unwrap();
+        assert_eq!(e.eval(&vector![0.5, 0.0], p.values()).0, 1.25);
+        // Text the tape does not read runs on exmex as before.
+        let e = Expr::<2>::new("(y) atan2 (x)", &p).unwrap();
+        assert!(!e.is_compiled());
+        let (f, _) = e.eval(&vector![1.0, 1.0], p.values());
+        assert!((f - std::f64::consts::FRAC_PI_4).abs() < 1e-15);
     }
 
     #[test]

@@ -17,6 +17,7 @@ mod primitives;
 mod shape;
 mod spec;
 mod surfaces;
+mod tape;
 mod wall;
 
 #[cfg(test)]

@@ -1,0 +1,497 @@
+//! A wall expression compiled once to a tape: a list of instructions in evaluation order,
+//! each computing its value and its gradient with respect to the coordinates (forward-mode
+//! differentiation), so one pass gives `f` and `grad f` together.
+//!
+//! The `exmex` interpreter ([`super::Expr`]) evaluates the expression and each partial
+//! derivative separately (`1 + D` passes, each copying its node list), which cost about a
+//! quarter of a 3D step on an expression wall (issue 14). The tape reads the grammar of
+//! `exmex`'s default operators with its rules (binary priorities `^` 4, `/` 3, `*` 2, `-` 1,
+//! `+` 0, left to right at equal priority; unary operators, `-x` and `sin(x)`, bind to the
+//! operand that follows them before any binary operator, so `-x^2` is `(-x)^2`); `atan2`,
+//! `min` and `max` are read in call form `min(a, b)`. [`super::Expr`] keeps a tape whose
+//! gradient passes its check against central differences; text the tape does not read stays
+//! with `exmex` (`docs/case-files.md`, `expr`).
+
+use super::Vector;
+
+/// A one-argument function of `exmex`'s default operators.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Fun {
+    Abs,
+    Signum,
+    Sin,
+    Cos,
+    Tan,
+    Asin,
+    Acos,
+    Atan,
+    Sinh,
+    Cosh,
+    Tanh,
+    Asinh,
+    Acosh,
+    Atanh,
+    Floor,
+    Round,
+    Ceil,
+    Trunc,
+    Fract,
+    Exp,
+    Sqrt,
+    Cbrt,
+    Ln,
+    Log2,
+    Log10,
+}
+
+impl Fun {
+    fn named(name: &str) -> Option<Self> {
+        Some(match name {
+            "abs" => Self::Abs,
+            "signum" => Self::Signum,
+            "sin" => Self::Sin,
+            "cos" => Self::Cos,
+            "tan" => Self::Tan,
+            "asin" => Self::Asin,
+            "acos" => Self::Acos,
+            "atan" => Self::Atan,
+            "sinh" => Self::Sinh,
+            "cosh" => Self::Cosh,
+            "tanh" => Self::Tanh,
+            "asinh" => Self::Asinh,
+            "acosh" => Self::Acosh,
+            "atanh" => Self::Atanh,
+            "floor" => Self::Floor,
+            "round" => Self::Round,
+            "ceil" => Self::Ceil,
+            "trunc" => Self::Trunc,
+            "fract" => Self::Fract,
+            "exp" => Self::Exp,
+            "sqrt" => Self::Sqrt,
+            "cbrt" => Self::Cbrt,
+            "ln" | "log" => Self::Ln,
+            "log2" => Self::Log2,
+            "log10" => Self::Log10,
+            _ => return None,
+        })
+    }
+
+    /// The value `f(a)` and the derivative `f'(a)`.
+    fn apply(self, a: f64) -> (f64, f64) {
+        match self {
+            Self::Abs => (a.abs(), a.signum()),
+            Self::Signum => (a.signum(), 0.0),
+            Self::Sin => (a.sin(), a.cos()),
+            Self::Cos => (a.cos(), -a.sin()),
+            Self::Tan => {
+                let t = a.tan();
+                (t, 1.0 + t * t)
+            }
+            Self::Asin => (a.asin(), 1.0 / (1.0 - a * a).sqrt()),
+            Self::Acos => (a.acos(), -1.0 / (1.0 - a * a).sqrt()),
+            Self::Atan => (a.atan(), 1.0 / (1.0 + a * a)),
+            Self::Sinh => (a.sinh(), a.cosh()),
+            Self::Cosh => (a.cosh(), a.sinh()),
+            Self::Tanh => {
+                let t = a.tanh();
+                (t, 1.0 - t * t)
+            }
+            Self::Asinh => (a.asinh(), 1.0 / (a * a + 1.0).sqrt()),
+            Self::Acosh => (a.acosh(), 1.0 / (a * a - 1.0).sqrt()),
+            Self::Atanh => (a.atanh(), 1.0 / (1.0 - a * a)),
+            Self::Floor => (a.floor(), 0.0),
+            Self::Round => (a.round(), 0.0),
+            Self::Ceil => (a.ceil(), 0.0),
+            Self::Trunc => (a.trunc(), 0.0),
+            Self::Fract => (a.fract(), 1.0),
+            Self::Exp => {
+                let e = a.exp();
+                (e, e)
+            }
+            Self::Sqrt => {
+                let s = a.sqrt();
+                (s, 0.5 / s)
+            }
+            Self::Cbrt => {
+                let c = a.cbrt();
+                (c, 1.0 / (3.0 * c * c))
+            }
+            Self::Ln => (a.ln(), 1.0 / a),
+            Self::Log2 => (a.log2(), 1.0 / (a * std::f64::consts::LN_2)),
+            Self::Log10 => (a.log10(), 1.0 / (a * std::f64::consts::LN_10)),
+        }
+    }
+}
+
+/// One instruction; operands are indices of earlier instructions.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Op {
+    Const(f64),
+    Coord(usize),
+    /// A variable slot that is not a coordinate (a parameter, constant during a pass).
+    Slot(usize),
+    Neg(usize),
+    Add(usize, usize),
+    Sub(usize, usize),
+    Mul(usize, usize),
+    Div(usize, usize),
+    /// `a^n` for an integer literal `n`.
+    PowI(usize, i32),
+    /// `a^b` with `b` free of the coordinates.
+    PowConst(usize, usize),
+    Pow(usize, usize),
+    Fun(Fun, usize),
+    Atan2(usize, usize),
+    Min(usize, usize),
+    Max(usize, usize),
+}
+
+/// A compiled expression. Its variables are coordinates, read from the point, or slots
+/// (parameters), read from the slot values given to [`Tape::eval`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tape<const D: usize> {
+    ops: Vec<Op>,
+}
+
+/// Registers kept on the stack for tapes up to this length.
+const STACK: usize = 48;
+
+impl<const D: usize> Tape<D> {
+    /// Compile `text`; `slot_of(name)` gives a variable's slot and whether it is the
+    /// coordinate `k` (`Some(Some(k))`), a parameter (`Some(None)`), or unknown (`None`).
+    /// `None` when the tape does not read the text (the caller keeps `exmex`).
+    pub fn compile(
+        text: &str,
+        slot_of: impl Fn(&str) -> Option<(usize, Option<usize>)>,
+    ) -> Option<Self> {
+        let tokens = lex(text)?;
+        let mut p = Parser {
+            tokens,
+            pos: 0,
+            ops: Vec::new(),
+            slot_of: &slot_of,
+        };
+        p.binary(0)?;
+        (p.pos == p.tokens.len() && p.ops.len() < u16::MAX as usize).then_some(Self { ops: p.ops })
+    }
+
+    /// Value and gradient at coordinates `x` with the slots `slots` (the coordinates'
+    /// slots hold `x`).
+    pub fn eval(&self, x: &Vector<D>, slots: &[f64]) -> (f64, Vector<D>) {
+        let n = self.ops.len();
+        // (Registers on the stack, sized to the tape: clearing unused ones costs.)
+        if n <= 12 {
+            self.run_on_stack::<12>(x, slots)
+        } else if n <= STACK {
+            self.run_on_stack::<STACK>(x, slots)
+        } else {
+            let mut v = vec![0.0; n];
+            let mut g = vec![[0.0; D]; n];
+            self.run(x, slots, &mut v, &mut g)
+        }
+    }
+
+    fn run_on_stack<const N: usize>(&self, x: &Vector<D>, slots: &[f64]) -> (f64, Vector<D>) {
+        let n = self.ops.len();
+        let mut v = [0.0; N];
+        let mut g = [[0.0; D]; N];
+        self.run(x, slots, &mut v[..n], &mut g[..n])
+    }
+
+    fn run(
+        &self,
+        x: &Vector<D>,
+        slots: &[f64],
+        v: &mut [f64],
+        g: &mut [[f64; D]],
+    ) -> (f64, Vector<D>) {
+        for (i, op) in self.ops.iter().enumerate() {
+            let (val, grad) = match *op {
+                Op::Const(c) => (c, [0.0; D]),
+                Op::Coord(k) => {
+                    let mut e = [0.0; D];
+                    e[k] = 1.0;
+                    (x[k], e)
+                }
+                Op::Slot(s) => (slots[s], [0.0; D]),
+                Op::Neg(a) => (-v[a], g[a].map(|d| -d)),
+                Op::Add(a, b) => (v[a] + v[b], zip(&g[a], &g[b], |p, q| p + q)),
+                Op::Sub(a, b) => (v[a] - v[b], zip(&g[a], &g[b], |p, q| p - q)),
+                Op::Mul(a, b) => {
+                    let (va, vb) = (v[a], v[b]);
+                    (va * vb, zip(&g[a], &g[b], |p, q| p * vb + va * q))
+                }
+                Op::Div(a, b) => {
+                    let (va, vb) = (v[a], v[b]);
+                    let q = va / vb;
+                    (q, zip(&g[a], &g[b], |p, r| (p - q * r) / vb))
+                }
+                Op::PowI(a, k) => {
+                    let va = v[a];
+                    let d = f64::from(k) * pow_int(va, k - 1);
+                    (pow_int(va, k), g[a].map(|p| d * p))
+                }
+                Op::PowConst(a, b) => {
+                    let (va, vb) = (v[a], v[b]);
+                    let d = vb * va.powf(vb - 1.0);
+                    (va.powf(vb), g[a].map(|p| d * p))
+                }
+                Op::Pow(a, b) => {
+                    let (va, vb) = (v[a], v[b]);
+                    let val = va.powf(vb);
+                    let da = vb * va.powf(vb - 1.0);
+                    let db = val * va.ln();
+                    (val, zip(&g[a], &g[b], |p, q| da * p + db * q))
+                }
+                Op::Fun(f, a) => {
+                    let (val, d) = f.apply(v[a]);
+                    (val, g[a].map(|p| d * p))
+                }
+                Op::Atan2(a, b) => {
+                    let (y, xx) = (v[a], v[b]);
+                    let r2 = y * y + xx * xx;
+                    (y.atan2(xx), zip(&g[a], &g[b], |p, q| (xx * p - y * q) / r2))
+                }
+                Op::Min(a, b) => pick(v[a] <= v[b] || v[b].is_nan(), a, b, v, g),
+                Op::Max(a, b) => pick(v[a] >= v[b] || v[b].is_nan(), a, b, v, g),
+            };
+            v[i] = val;
+            g[i] = grad;
+        }
+        let last = self.ops.len() - 1;
+        (v[last], Vector::<D>::from(g[last]))
+    }
+}
+
+fn zip<const D: usize>(a: &[f64; D], b: &[f64; D], f: impl Fn(f64, f64) -> f64) -> [f64; D] {
+    std::array::from_fn(|k| f(a[k], b[k]))
+}
+
+fn pick<const D: usize>(
+    first: bool,
+    a: usize,
+    b: usize,
+    v: &[f64],
+    g: &[[f64; D]],
+) -> (f64, [f64; D]) {
+    let i = if first { a } else { b };
+    (v[i], g[i])
+}
+
+/// `a^k` by `powi` for small exponents (exact products), `powf` otherwise.
+#[inline]
+fn pow_int(a: f64, k: i32) -> f64 {
+    match k {
+        0 => 1.0,
+        1 => a,
+        2 => a * a,
+        3 => a * a * a,
+        _ => a.powi(k),
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+enum Tok {
+    Num(f64),
+    Name(String),
+    Op(char),
+    Open,
+    Close,
+    Comma,
+}
+
+fn lex(text: &str) -> Option<Vec<Tok>> {
+    let chars: Vec<char> = text.chars().collect();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < chars.len() {
+        let c = chars[i];
+        if c.is_whitespace() {
+            i += 1;
+        } else if c.is_ascii_digit()
+            || (c == '.' && chars.get(i + 1).is_some_and(char::is_ascii_digit))
+        {
+            let start = i;
+            while i < chars.len() && (chars[i].is_ascii_digit() || chars[i] == '.') {
+                i += 1;
+            }
+            // An exponent only when digits follow (`2e` is left to `exmex`).
+            if i < chars.len() && chars[i] == 'e' {
+                let mut j = i + 1;
+                if j < chars.len() && (chars[j] == '+' || chars[j] == '-') {
+                    j += 1;
+                }
+                if j < chars.len() && chars[j].is_ascii_digit() {
+                    i = j;
+                    while i < chars.len() && chars[i].is_ascii_digit() {
+                        i += 1;
+                    }
+                }
+            }
+            let s: String = chars[start..i].iter().collect();
+            out.push(Tok::Num(s.parse().ok()?));
+        } else if c.is_alphabetic() || c == '_' {
+            let start = i;
+            while i < chars.len() && (chars[i].is_alphanumeric() || chars[i] == '_') {
+                i += 1;
+            }
+            out.push(Tok::Name(chars[start..i].iter().collect()));
+        } else {
+            out.push(match c {
+                '+' | '-' | '*' | '/' | '^' => Tok::Op(c),
+                '(' => Tok::Open,
+                ')' => Tok::Close,
+                ',' => Tok::Comma,
+                _ => return None,
+            });
+            i += 1;
+        }
+    }
+    Some(out)
+}
+
+struct Parser<'a, F> {
+    tokens: Vec<Tok>,
+    pos: usize,
+    ops: Vec<Op>,
+    slot_of: &'a F,
+}
+
+/// `exmex`'s priorities of the binary operators.
+fn priority(op: char) -> i32 {
+    match op {
+        '^' => 4,
+        '/' => 3,
+        '*' => 2,
+        '-' => 1,
+        _ => 0,
+    }
+}
+
+impl<F: Fn(&str) -> Option<(usize, Option<usize>)>> Parser<'_, F> {
+    fn push(&mut self, op: Op) -> usize {
+        self.ops.push(op);
+        self.ops.len() - 1
+    }
+
+    fn peek(&self) -> Option<&Tok> {
+        self.tokens.get(self.pos)
+    }
+
+    fn expect(&mut self, t: &Tok) -> Option<()> {
+        (self.peek() == Some(t)).then(|| self.pos += 1)
+    }
+
+    /// Binary operators of priority at least `min`, left to right.
+    fn binary(&mut self, min: i32) -> Option<usize> {
+        let mut lhs = self.unary()?;
+        while let Some(Tok::Op(op)) = self.peek().cloned() {
+            let p = priority(op);
+            if p < min {
+                break;
+            }
+            self.pos += 1;
+            let rhs = self.binary(p + 1)?;
+            lhs = self.combine(op, lhs, rhs);
+        }
+        Some(lhs)
+    }
+
+    fn combine(&mut self, op: char, a: usize, b: usize) -> usize {
+        let op = match op {
+            '+' => Op::Add(a, b),
+            '-' => Op::Sub(a, b),
+            '*' => Op::Mul(a, b),
+            '/' => Op::Div(a, b),
+            _ => match self.ops[b] {
+                Op::Const(c) if c.fract() == 0.0 && c.abs() <= 64.0 => Op::PowI(a, c as i32),
+                _ if !self.reads_coords(b) => Op::PowConst(a, b),
+                _ => Op::Pow(a, b),
+            },
+        };
+        self.push(op)
+    }
+
+    /// Whether instruction `i` depends on a coordinate.
+    fn reads_coords(&self, i: usize) -> bool {
+        match self.ops[i] {
+            Op::Const(_) | Op::Slot(_) => false,
+            Op::Coord(_) => true,
+            Op::Neg(a) | Op::PowI(a, _) | Op::Fun(_, a) => self.reads_coords(a),
+            Op::Add(a, b)
+            | Op::Sub(a, b)
+            | Op::Mul(a, b)
+            | Op::Div(a, b)
+            | Op::PowConst(a, b)
+            | Op::Pow(a, b)
+            | Op::Atan2(a, b)
+            | Op::Min(a, b)
+            | Op::Max(a, b) => self.reads_coords(a) || self.reads_coords(b),
+        }
+    }
+
+    /// Unary operators bind to the operand that follows them, before any binary one.
+    fn unary(&mut self) -> Option<usize> {
+        match self.peek()?.clone() {
+            Tok::Op('-') => {
+                self.pos += 1;
+                let a = self.unary()?;
+                Some(self.push(Op::Neg(a)))
+            }
+            Tok::Op('+') => {
+                self.pos += 1;
+                self.unary()
+            }
+            Tok::Num(c) => {
+                self.pos += 1;
+                Some(self.push(Op::Const(c)))
+            }
+            Tok::Open => {
+                self.pos += 1;
+                let a = self.binary(0)?;
+                self.expect(&Tok::Close)?;
+                Some(a)
+            }
+            Tok::Name(name) => {
+                self.pos += 1;
+                self.named(&name)
+            }
+            _ => None,
+        }
+    }
+
+    fn named(&mut self, name: &str) -> Option<usize> {
+        let constant = match name {
+            "PI" | "π" => Some(std::f64::consts::PI),
+            "E" | "e" => Some(std::f64::consts::E),
+            "TAU" | "τ" => Some(std::f64::consts::TAU),
+            _ => None,
+        };
+        if let Some(c) = constant {
+            return Some(self.push(Op::Const(c)));
+        }
+        if let Some(f) = Fun::named(name) {
+            // Call form only; `sin x` and the like are left to `exmex`.
+            if self.peek() != Some(&Tok::Open) {
+                return None;
+            }
+            let a = self.unary()?;
+            return Some(self.push(Op::Fun(f, a)));
+        }
+        if matches!(name, "atan2" | "min" | "max") {
+            self.expect(&Tok::Open)?;
+            let a = self.binary(0)?;
+            self.expect(&Tok::Comma)?;
+            let b = self.binary(0)?;
+            self.expect(&Tok::Close)?;
+            let op = match name {
+                "atan2" => Op::Atan2(a, b),
+                "min" => Op::Min(a, b),
+                _ => Op::Max(a, b),
+            };
+            return Some(self.push(op));
+        }
+        let (slot, coord) = (self.slot_of)(name)?;
+        Some(self.push(coord.map_or(Op::Slot(slot), Op::Coord)))
+    }
+}
