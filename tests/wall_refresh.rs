@@ -276,3 +276,50 @@ fn estimate_and_followed_refresh_are_as_good_as_a_fresh_precomputation() {
         }
     }
 }
+
+/// The estimate evaluates only the nodes the wall can have reached (the old band, then
+/// margins grown from the largest shift found): it gives every node that a scan of all
+/// nodes gives in the band, for a piston move of 2.5 l (several margins) and a radius step.
+#[test]
+fn the_estimate_band_misses_no_node_a_full_scan_finds() {
+    use imps::mps::wall_terms::wall_distance;
+    let tight = Scene::load(Path::new("cases/hydrostatic_circle_tight.toml"), &[]).unwrap();
+    for (scene, param, value) in [(scene("lagged"), "piston", 0.0125), (tight, "radius", 0.16)] {
+        let r = Runner::<2>::new(&scene).unwrap();
+        let sim = r.simulation();
+        let grid = sim.correction().unwrap();
+        let mut wall = sim.wall().clone();
+        wall.set_param(param, value).unwrap();
+        let (est, l, re) = (
+            sim.settings().distance,
+            sim.settings().spacing,
+            sim.settings().re,
+        );
+        let dist = |x: &imps::geometry::Vector<2>| {
+            let (d, n) = wall_distance(&wall, x, est, 1e-6 * l);
+            (d.abs(), n)
+        };
+        let h = scene.case.wall.correction.grid_spacing * l;
+        let band = (re, re + 2.0 * h);
+        let banded = grid.estimate(&wall, &dist, band, 0.0);
+        let all = grid.estimate(&wall, &dist, (f64::INFINITY, f64::INFINITY), 0.0);
+        let found: std::collections::HashSet<usize> = banded.ids.iter().copied().collect();
+        let mut missed = 0;
+        for (id, &s) in all.ids.iter().zip(&all.distances) {
+            if s > -band.0 && s < band.1 && !found.contains(id) {
+                missed += 1;
+            }
+        }
+        assert!(
+            banded.ids.len() > 100,
+            "{param}: {} nodes",
+            banded.ids.len()
+        );
+        assert_eq!(
+            missed,
+            0,
+            "{param}: {missed} nodes missed of {}",
+            all.ids.len()
+        );
+    }
+}

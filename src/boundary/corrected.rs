@@ -225,46 +225,100 @@ impl<const D: usize> CorrectionGrid<D> {
     }
 
     /// The immediate estimate for a changed wall: each node whose signed distance moved by
-    /// more than `tolerance` (within `reach` of the wall before or after) takes this grid's
-    /// value at the point `x' = x + (s - s_m) n` whose distance to the wall this grid was
-    /// computed for is the node's new distance `s` (`s_m` the old one). `C` depends on the
-    /// distance and the wall's curvature (Kanetsuki & Nakata, Sec. 2.2), and the curvature
-    /// near `x'` is the old wall's near `x`: exact for a wall moved along its normal without
-    /// bending (a translated plane, a circle's centre moved along the normal), close for
-    /// small changes of curvature (a radius step of 0.5%: see `docs/method.md`).
-    pub fn estimate<F, G>(&self, wall: &F, distance: &G, reach: f64, tolerance: f64) -> NodeValues
+    /// more than `tolerance`, and that lies in the band `-back < s < front` of the wall
+    /// before or after, takes this grid's value at the point `x' = x + (s - s_m) n` whose
+    /// distance to the wall this grid was computed for is the node's new distance `s`
+    /// (`s_m` the old one). `C` depends on the distance and the wall's curvature (Kanetsuki
+    /// & Nakata, Sec. 2.2), and the curvature near `x'` is the old wall's near `x`: exact
+    /// for a wall moved along its normal without bending (a translated plane, a circle's
+    /// centre moved along the normal), close for small changes of curvature (a radius step
+    /// of 0.5%: see `docs/method.md`).
+    ///
+    /// Only the nodes the wall can have reached are evaluated: first those in the old band,
+    /// then, while the largest shift `|s - s_m|` found so far grows, those within
+    /// `1.5 max|s - s_m| + h` beyond it (a distance changes by at most the walls'
+    /// separation, which the nodes nearest the wall see). A wall that appears where none was
+    /// near is not seen here; [`CorrectionGrid::flipped`] finds it for the refresh.
+    pub fn estimate<F, G>(
+        &self,
+        wall: &F,
+        distance: &G,
+        (back, front): (f64, f64),
+        tolerance: f64,
+    ) -> NodeValues
     where
         F: ImplicitField<D>,
         G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
     {
-        let out: Vec<(usize, FlatWallValues, f64)> = (0..self.values.len())
-            .into_par_iter()
-            .filter_map(|idx| {
-                let x = self.node(idx);
-                let (d, n) = distance(&x);
-                let s = if wall.value(&x) > 0.0 { d } else { -d };
-                let old = self.node_distance[idx];
-                if !(s.abs() < reach || old.abs() < reach) {
-                    return None;
-                }
-                let diff = s - old;
-                if diff.abs() <= tolerance {
-                    return None;
-                }
-                if !diff.is_finite() || n.norm_squared() == 0.0 {
-                    // No distance to move by: the flat wall's value.
-                    return Some((idx, FlatWallValues::ones(), s));
-                }
-                Some((idx, self.eval_all(&(x + n * diff)), s))
-            })
-            .collect();
+        let within = |s: f64, m: f64| s > -back - m && s < front + m;
+        let mut seen = vec![false; self.values.len()];
+        let (mut margin, mut shift) = (-1.0f64, 0.0f64);
         let mut v = NodeValues::default();
-        for (idx, val, s) in out {
-            v.ids.push(idx);
-            v.values.push(val);
-            v.distances.push(s);
+        loop {
+            let ids: Vec<usize> = (0..self.values.len())
+                .filter(|&i| !seen[i] && within(self.node_distance[i], margin.max(0.0)))
+                .collect();
+            if ids.is_empty() && margin >= 0.0 {
+                break;
+            }
+            ids.iter().for_each(|&i| seen[i] = true);
+            let out: Vec<(usize, f64, Option<FlatWallValues>)> = ids
+                .into_par_iter()
+                .map(|idx| {
+                    let x = self.node(idx);
+                    let (d, n) = distance(&x);
+                    let s = if wall.value(&x) > 0.0 { d } else { -d };
+                    let diff = s - self.node_distance[idx];
+                    let value = if !(within(s, 0.0) || within(self.node_distance[idx], 0.0))
+                        || diff.abs() <= tolerance
+                    {
+                        None
+                    } else if !diff.is_finite() || n.norm_squared() == 0.0 {
+                        // No distance to move by: the flat wall's value.
+                        Some(FlatWallValues::ones())
+                    } else {
+                        Some(self.eval_all(&(x + n * diff)))
+                    };
+                    (idx, s, value)
+                })
+                .collect();
+            for (idx, s, value) in out {
+                let diff = (s - self.node_distance[idx]).abs();
+                if diff.is_finite() {
+                    shift = shift.max(diff);
+                }
+                if let Some(val) = value {
+                    v.ids.push(idx);
+                    v.values.push(val);
+                    v.distances.push(s);
+                }
+            }
+            let needed = 1.5 * shift + self.h;
+            if needed <= margin {
+                break;
+            }
+            margin = needed;
         }
         v
+    }
+
+    /// The nodes on the other side of the changed `wall` than this grid's: where a wall
+    /// appeared far from every wall of this grid (or vanished), which
+    /// [`CorrectionGrid::estimate`] does not look for. One evaluation of `f` per node
+    /// outside the band.
+    /// Nodes inside the band `-back < s_m < front` are left to the estimate.
+    pub fn flipped<F: ImplicitField<D>>(&self, wall: &F, (back, front): (f64, f64)) -> Vec<usize> {
+        (0..self.values.len())
+            .into_par_iter()
+            .filter(|&idx| {
+                let old = self.node_distance[idx];
+                if !old.is_finite() || (old > -back && old < front) {
+                    return false;
+                }
+                let f = wall.value(&self.node(idx));
+                f.is_finite() && (f > 0.0) != (old > 0.0)
+            })
+            .collect()
     }
 
     /// How far this grid's wall number density is from `other`'s (of the same geometry):

@@ -458,11 +458,13 @@ impl<const D: usize> Recompute<D> {
         let tr = Instant::now();
         let exact = self.exact.get_or_insert(grid).clone();
         let est = self.estimate(&exact, wall);
-        let out = if est.ids.is_empty() {
+        let out = if est.ids.is_empty() && exact.flipped(wall, self.plan.estimate_band()).is_empty()
+        {
             stats.correction = CorrectionSource::Exact;
             exact
         } else if self.mode == RefreshMode::Blocking {
-            let region = self.plan.region(&exact, &est.ids).expect("moved nodes");
+            let moved = with_flipped(&self.plan, &exact, wall, &est.ids);
+            let region = self.plan.region(&exact, &moved).expect("moved nodes");
             let done = self
                 .plan
                 .compute(wall, &exact, &region, self.dummies.as_ref());
@@ -489,7 +491,7 @@ impl<const D: usize> Recompute<D> {
     /// The estimate of `exact` for `wall` (the nodes that moved beyond the tolerance).
     fn estimate(&self, exact: &CorrectionGrid<D>, wall: &Wall<D>) -> NodeValues {
         let dist = self.plan.distance(wall);
-        exact.estimate(wall, &dist, self.plan.reach(), self.tolerance)
+        exact.estimate(wall, &dist, self.plan.estimate_band(), self.tolerance)
     }
 
     /// Start a refresh of the nodes around `moved` for `wall`.
@@ -500,7 +502,8 @@ impl<const D: usize> Recompute<D> {
         moved: &[usize],
         step: usize,
     ) {
-        let Some(region) = self.plan.region(exact, moved) else {
+        let moved = with_flipped(&self.plan, exact, wall, moved);
+        let Some(region) = self.plan.region(exact, &moved) else {
             return;
         };
         let pool = self.pool.get_or_insert_with(refresh::pool).clone();
@@ -581,6 +584,19 @@ impl<const D: usize> Recompute<D> {
         stats.recompute_seconds += tr.elapsed().as_secs_f64();
         Some(grid)
     }
+}
+
+/// The nodes `moved` and those the changed `wall` put on the other side of it
+/// (`CorrectionGrid::flipped`): what a refresh recomputes around.
+fn with_flipped<const D: usize>(
+    plan: &Plan,
+    exact: &CorrectionGrid<D>,
+    wall: &Wall<D>,
+    moved: &[usize],
+) -> Vec<usize> {
+    let mut ids = moved.to_vec();
+    ids.extend(exact.flipped(wall, plan.estimate_band()));
+    ids
 }
 
 /// `exact` with the estimate `est` written in: the grid the steps use while a refresh runs.

@@ -76,10 +76,13 @@ impl Plan {
         }
     }
 
-    /// How far from the wall a node's value matters: the kernel's reach plus the dummy
-    /// layer behind the wall.
-    pub fn reach(&self) -> f64 {
-        self.table.re() + self.settings.dummy.thickness
+    /// Where a node's value matters, `(back, front)`: the signed distances `-back < s <
+    /// front` (`s` negative behind the wall). Particles are in front, within the kernel's
+    /// reach `re` plus the interpolation's two grid spacings; `re` behind the wall covers
+    /// the particles the wall has overtaken.
+    pub fn estimate_band(&self) -> (f64, f64) {
+        let re = self.table.re();
+        (re, re + 2.0 * self.settings.grid_spacing)
     }
 
     /// The box of nodes a refresh recomputes around the moved nodes `ids`: every node

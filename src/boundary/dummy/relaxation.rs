@@ -125,10 +125,9 @@ pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
     for _ in 0..params.iterations {
         let grid = PointGrid::from_points(h, &pts);
         let normals: Vec<Vector<D>> = pts.par_iter().map(|p| wall.distance_normal(p).1).collect();
-        let repellers: Vec<Vector<D>> = pts
-            .iter()
-            .flat_map(|x| ghosts(wall, region, None, x, h))
-            .collect();
+        let mut repellers = Vec::new();
+        pts.iter()
+            .for_each(|x| ghosts(wall, region, None, x, h, &mut repellers));
         let ghost_grid = PointGrid::from_points(h, &repellers);
         pts = (0..pts.len())
             .into_par_iter()
@@ -150,7 +149,7 @@ pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
     pts
 }
 
-/// Mirror images of `x` across the region faces and (if `thickness` is given) across the
+/// Mirror images of `x` (pushed onto `out`) across the region faces and (if `thickness` is given) across the
 /// band's outer edge `d = T`, for those closer than `h` to it (nearer ones are repelled by their own image): the ghost particles of
 /// Schechter & Bridson, which make an open boundary look like a continued arrangement, so
 /// that samples settle half a spacing inside it instead of piling up on it.
@@ -160,8 +159,8 @@ fn ghosts<const D: usize, F: ImplicitField<D>>(
     thickness: Option<f64>,
     x: &Vector<D>,
     h: f64,
-) -> Vec<Vector<D>> {
-    let mut out = Vec::new();
+    out: &mut Vec<Vector<D>>,
+) {
     for d in 0..D {
         if x[d] - region.min[d] < h {
             let mut g = *x;
@@ -180,7 +179,6 @@ fn ghosts<const D: usize, F: ImplicitField<D>>(
             out.push(x - n * (2.0 * (t - dist)));
         }
     }
-    out
 }
 
 /// Pulls `x` back into the band, or `None` if that fails (see the module docs).
@@ -231,10 +229,8 @@ pub fn relax_volume<const D: usize, F: ImplicitField<D>>(
         let grid = PointGrid::from_points(h, &pts);
         // Fixed repellers: the surface samples plus this iteration's ghosts.
         let mut repellers = fixed.to_vec();
-        repellers.extend(
-            pts.iter()
-                .flat_map(|x| ghosts(wall, region, Some(thickness), x, h)),
-        );
+        pts.iter()
+            .for_each(|x| ghosts(wall, region, Some(thickness), x, h, &mut repellers));
         let fixed_grid = PointGrid::from_points(h, &repellers);
         pts = (0..pts.len())
             .into_par_iter()
