@@ -255,8 +255,20 @@ impl Server<'_> {
     }
 
     /// The loop: inputs at every step boundary, then a step of the runner, until the step
-    /// limit or the end of the inputs.
+    /// limit or the end of the inputs. It runs on a rayon worker thread, as
+    /// `Runner::run_steps` does, so each step's parallel loops start in place instead of
+    /// handing the step to the pool and waiting for it (two thread wake-ups per step;
+    /// `docs/performance.md`, "Per-step hand-off").
+    /// (The receiver moves to the worker and back: it is `Send`, not `Sync`.)
     fn run<const D: usize>(
+        &mut self,
+        runner: &mut Runner<D>,
+        rx: Receiver<Command>,
+    ) -> (Result<(), ServeError>, Receiver<Command>) {
+        rayon::scope(move |_| (self.run_loop(runner, &rx), rx))
+    }
+
+    fn run_loop<const D: usize>(
         &mut self,
         runner: &mut Runner<D>,
         rx: &Receiver<Command>,
@@ -467,7 +479,7 @@ fn serve_dim<const D: usize>(
         interval,
     });
     runner.begin()?;
-    let looped = srv.run(&mut runner, &rx);
+    let (looped, rx) = srv.run(&mut runner, rx);
     // Requests that can no longer be served, and queries still queued, get an answer.
     while let Ok(cmd) = rx.try_recv() {
         srv.handle(&mut runner, cmd);
