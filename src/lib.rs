@@ -8,6 +8,7 @@
 //! are thin adapters over it; `docs/architecture.md` maps the parts.
 
 pub mod analysis;
+pub mod bench;
 pub mod boundary;
 #[cfg(feature = "figures")]
 pub mod figures;

@@ -442,6 +442,33 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Measure the speed of the step (docs/performance.md): run each case --repeat times
+    /// at each --threads count, each run a process of its own, and print the medians
+    /// (seconds per step, us per particle-step, PPE iterations, peak memory, the
+    /// precomputation and the cost of wall changes) as a Markdown table; --json writes
+    /// every figure, the split by phase included.
+    Bench {
+        /// Case files (default: the benchmark suite of docs/performance.md).
+        cases: Vec<PathBuf>,
+        /// Worker-thread counts, e.g. `1,2`.
+        #[arg(long, value_delimiter = ',', default_value = "1,2", value_parser = clap::value_parser!(u64).range(1..))]
+        threads: Vec<u64>,
+        /// Runs of each case at each thread count.
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
+        repeat: u64,
+        /// Steps of each run (default: the case's `numerics.steps`).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
+        /// Override a case-file value in every run.
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
+        set: Vec<(String, String)>,
+        /// Write the figures as JSON (with the machine they ran on) to FILE.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Validate a case file without running it.
     Check {
         case: PathBuf,
@@ -465,6 +492,38 @@ fn study_point(dir: &std::path::Path, k: usize) -> Result<serde_json::Value, Str
     let r = imps::study::run_point(&plan, k)?;
     imps::study::point::write_result(dir, &r)?;
     Ok(serde_json::json!({"point": k, "status": r.status, "error": r.error}))
+}
+
+/// `imps bench`: run the plan, write `json` (rows and machine), return the table.
+fn run_bench(
+    plan: &imps::bench::BenchPlan,
+    json: Option<&std::path::Path>,
+    quiet: bool,
+) -> Result<String, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("cannot find this program: {e}"))?;
+    let scratch = std::env::temp_dir().join(format!("imps-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&scratch).map_err(|e| format!("{}: {e}", scratch.display()))?;
+    let bar = indicatif::ProgressBar::new(0);
+    if quiet {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let rows = imps::bench::run(plan, &exe, &scratch, &|done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    });
+    bar.finish_and_clear();
+    let _ = std::fs::remove_dir_all(&scratch);
+    let rows = rows?;
+    if let Some(path) = json {
+        let doc = serde_json::json!({
+            "machine": imps::study::machine::Machine::here(),
+            "command": command_line(),
+            "rows": rows,
+        });
+        let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
+        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(imps::bench::table(&rows))
 }
 
 /// A study: write its plan into `dir` (or resume the same plan found there), then emit
@@ -1017,6 +1076,41 @@ fn main() -> ExitCode {
                 jobs as usize,
                 quiet,
             ))
+        }
+        Command::Bench {
+            cases,
+            threads,
+            repeat,
+            steps,
+            set,
+            json,
+            quiet,
+        } => {
+            let cases = if cases.is_empty() {
+                imps::bench::DEFAULT_CASES
+                    .iter()
+                    .map(PathBuf::from)
+                    .collect()
+            } else {
+                cases
+            };
+            let plan = imps::bench::BenchPlan {
+                cases,
+                threads: threads.iter().map(|&t| t as usize).collect(),
+                repeat: repeat as usize,
+                steps: steps.map(|s| s as usize),
+                set,
+            };
+            match run_bench(&plan, json.as_deref(), quiet) {
+                Ok(table) => {
+                    print!("{table}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
         }
         Command::Check { case, set } => {
             let scene = match load(&case, &set) {

@@ -498,3 +498,66 @@ fn figures_are_written() {
     }
     assert!(out.join("report.json").exists());
 }
+
+/// `imps bench`: one row per case and thread count, the medians of `--repeat` runs (each a
+/// process at its thread count), with the phase split, the PPE iterations and the peak
+/// memory in `--json`; a missing case and a zero thread count are errors naming them.
+#[test]
+fn bench_reports_medians_per_case_and_thread_count() {
+    let out = tmp("bench");
+    let json = out.join("bench.json");
+    let case = "cases/bench/dam_break_mps_basic_l025.toml";
+    let o = imps(&[
+        "bench",
+        case,
+        "--steps",
+        "20",
+        "--repeat",
+        "2",
+        "--threads",
+        "1,2",
+        "--quiet",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        table.lines().filter(|l| l.contains(case)).count(),
+        2,
+        "{table}"
+    );
+    let doc = read_json(&json);
+    let rows = doc["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for (row, threads) in rows.iter().zip([1, 2]) {
+        assert_eq!(row["threads"], threads);
+        assert_eq!(row["runs"], 2);
+        assert_eq!(row["steps"], 20);
+        assert_eq!(row["particles"], 200);
+        let us = row["us_per_particle_step"].as_f64().unwrap();
+        let (lo, hi) = (
+            row["us_per_particle_step_min"].as_f64().unwrap(),
+            row["us_per_particle_step_max"].as_f64().unwrap(),
+        );
+        assert!(us > 0.0 && lo <= us && us <= hi, "{row}");
+        assert!(row["ppe_iterations_mean"].as_f64().unwrap() >= 1.0);
+        assert!(row["phase_seconds_per_step"]["ppe_solve"].as_f64().unwrap() > 0.0);
+        assert!(
+            row["peak_memory_bytes"].as_u64().unwrap() > 1 << 20,
+            "{row}"
+        );
+    }
+    assert!(doc["machine"]["logical_cpus"].as_u64().unwrap() >= 1);
+
+    let o = imps(&["bench", "cases/no_such_case.toml", "--steps", "5"]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("no_such_case.toml") && err.contains("not found"),
+        "{err}"
+    );
+    let o = imps(&["bench", case, "--threads", "0"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--threads"));
+}

@@ -55,6 +55,11 @@ pub struct Summary {
     /// Wall-parameter updates and `C_m` recomputes (scenes with moving walls).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub wall_updates: Option<crate::wall_driver::WallUpdateStats>,
+    /// The process's peak resident memory [bytes] when the summary was written (Linux), and
+    /// the worker threads the steps ran on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak_memory_bytes: Option<u64>,
+    pub threads: usize,
     /// Why the run stopped early (a diverged step, a bad wall update); `steps` then counts
     /// the steps completed.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -166,6 +171,8 @@ impl Summary {
             min_dt: tally.min_dt.unwrap_or(s.dt),
             reinserted: tally.reinserted,
             wall_updates: facts.wall_updates,
+            peak_memory_bytes: crate::study::machine::peak_memory_bytes(),
+            threads: rayon::current_num_threads(),
             error: facts.error,
             interrupted: facts.interrupted,
         }

@@ -31,6 +31,14 @@ fn proc_field(file: &str, key: &str) -> Option<String> {
     })
 }
 
+/// This process's peak resident memory in bytes (`/proc/self/status`'s `VmHWM`), where
+/// the system tells it.
+pub fn peak_memory_bytes() -> Option<u64> {
+    let v = proc_field("/proc/self/status", "VmHWM")?;
+    let kb: u64 = v.trim_end_matches("kB").trim().parse().ok()?;
+    Some(kb * 1024)
+}
+
 /// The CPU model (`/proc/cpuinfo`'s `model name`), else the architecture.
 pub fn cpu_model() -> String {
     proc_field("/proc/cpuinfo", "model name").unwrap_or_else(|| std::env::consts::ARCH.into())
