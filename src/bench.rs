@@ -4,6 +4,7 @@
 //! are medians over the repeats, read from each run's `summary.json`.
 
 use crate::io::summary::Summary;
+use crate::study::table::{median, Spread};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -58,15 +59,6 @@ pub struct BenchRow {
     pub max_refresh_latency: Option<f64>,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
-}
-
 /// One run of `case` with `threads` worker threads into `out`.
 fn run_once(
     exe: &Path,
@@ -102,12 +94,13 @@ fn run_once(
 
 /// The medians of `runs` of `case` at `threads`.
 fn row(case: &Path, threads: usize, runs: &[Summary]) -> BenchRow {
-    let med = |f: &dyn Fn(&Summary) -> f64| median(runs.iter().map(f).collect());
+    let med = |f: &dyn Fn(&Summary) -> f64| median(&runs.iter().map(f).collect::<Vec<_>>());
     let opt = |f: &dyn Fn(&Summary) -> Option<f64>| {
         let v: Vec<f64> = runs.iter().filter_map(f).collect();
-        (!v.is_empty()).then(|| median(v))
+        (!v.is_empty()).then(|| median(&v))
     };
     let us: Vec<f64> = runs.iter().map(|s| s.us_per_particle_step).collect();
+    let spread = Spread::of(&us).unwrap_or_default();
     let first = &runs[0];
     let mut phases = BTreeMap::new();
     for name in first.seconds_per_phase.keys() {
@@ -123,9 +116,9 @@ fn row(case: &Path, threads: usize, runs: &[Summary]) -> BenchRow {
         particles: first.particles,
         steps: first.steps,
         seconds_per_step: med(&|s| s.wall_seconds / s.steps.max(1) as f64),
-        us_per_particle_step: median(us.clone()),
-        us_per_particle_step_min: us.iter().copied().fold(f64::INFINITY, f64::min),
-        us_per_particle_step_max: us.iter().copied().fold(0.0, f64::max),
+        us_per_particle_step: median(&us),
+        us_per_particle_step_min: spread.min,
+        us_per_particle_step_max: spread.max,
         ppe_iterations_mean: med(&|s| s.ppe_iterations_mean),
         phase_seconds_per_step: phases,
         peak_memory_bytes: opt(&|s| s.peak_memory_bytes.map(|b| b as f64)).map(|b| b as u64),

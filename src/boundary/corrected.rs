@@ -239,15 +239,10 @@ impl<const D: usize> CorrectionGrid<D> {
     /// `1.5 max|s - s_m| + h` beyond it (a distance changes by at most the walls'
     /// separation, which the nodes nearest the wall see). A wall that appears where none was
     /// near is not seen here; [`CorrectionGrid::flipped`] finds it for the refresh.
-    pub fn estimate<F, G>(
-        &self,
-        wall: &F,
-        distance: &G,
-        (back, front): (f64, f64),
-        tolerance: f64,
-    ) -> NodeValues
+    ///
+    /// `signed` gives the changed wall's signed distance (negative behind it) and normal.
+    pub fn estimate<G>(&self, signed: &G, (back, front): (f64, f64), tolerance: f64) -> NodeValues
     where
-        F: ImplicitField<D>,
         G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
     {
         let within = |s: f64, m: f64| s > -back - m && s < front + m;
@@ -266,8 +261,7 @@ impl<const D: usize> CorrectionGrid<D> {
                 .into_par_iter()
                 .map(|idx| {
                     let x = self.node(idx);
-                    let (d, n) = distance(&x);
-                    let s = if wall.value(&x) > 0.0 { d } else { -d };
+                    let (s, n) = signed(&x);
                     let diff = s - self.node_distance[idx];
                     let value = if !(within(s, 0.0) || within(self.node_distance[idx], 0.0))
                         || diff.abs() <= tolerance
@@ -305,8 +299,7 @@ impl<const D: usize> CorrectionGrid<D> {
     /// The nodes on the other side of the changed `wall` than this grid's: where a wall
     /// appeared far from every wall of this grid (or vanished), which
     /// [`CorrectionGrid::estimate`] does not look for. One evaluation of `f` per node
-    /// outside the band.
-    /// Nodes inside the band `-back < s_m < front` are left to the estimate.
+    /// outside the band `-back < s_m < front` (the nodes inside it are the estimate's).
     pub fn flipped<F: ImplicitField<D>>(&self, wall: &F, (back, front): (f64, f64)) -> Vec<usize> {
         (0..self.values.len())
             .into_par_iter()

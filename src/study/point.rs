@@ -80,14 +80,7 @@ pub struct PointResult {
 
 /// The peak resident memory of this process [MB] (Linux `VmHWM`; 0 elsewhere).
 pub fn peak_memory_mb() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
-        })
-        .map_or(0.0, |kb| kb / 1024.0)
+    super::machine::peak_memory_bytes().map_or(0.0, |b| b as f64 / 1048576.0)
 }
 
 fn cost_of(summary: &Summary, threads: usize) -> Cost {

@@ -490,8 +490,8 @@ impl<const D: usize> Recompute<D> {
 
     /// The estimate of `exact` for `wall` (the nodes that moved beyond the tolerance).
     fn estimate(&self, exact: &CorrectionGrid<D>, wall: &Wall<D>) -> NodeValues {
-        let dist = self.plan.distance(wall);
-        exact.estimate(wall, &dist, self.plan.estimate_band(), self.tolerance)
+        let signed = self.plan.signed_distance(wall);
+        exact.estimate(&signed, self.plan.estimate_band(), self.tolerance)
     }
 
     /// Start a refresh of the nodes around `moved` for `wall`.

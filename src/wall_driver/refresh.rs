@@ -64,14 +64,23 @@ pub(super) struct Plan {
 pub(super) type Previous<const D: usize> = (Wall<D>, Arc<DummyParticles<D>>);
 
 impl Plan {
+    /// The run's signed wall distance (negative behind the wall) and normal at `x`.
+    pub fn signed_distance<'a, const D: usize>(
+        &self,
+        wall: &'a Wall<D>,
+    ) -> impl Fn(&Vector<D>) -> (f64, Vector<D>) + Sync + 'a {
+        let (est, tol) = (self.distance, 1e-6 * self.settings.dummy.spacing);
+        move |x: &Vector<D>| wall_distance(wall, x, est, tol)
+    }
+
     /// The run's wall distance and normal at `x` (unsigned).
     pub fn distance<'a, const D: usize>(
         &self,
         wall: &'a Wall<D>,
     ) -> impl Fn(&Vector<D>) -> (f64, Vector<D>) + Sync + 'a {
-        let (est, tol) = (self.distance, 1e-6 * self.settings.dummy.spacing);
+        let signed = self.signed_distance(wall);
         move |x: &Vector<D>| {
-            let (d, n) = wall_distance(wall, x, est, tol);
+            let (d, n) = signed(x);
             (d.abs(), n)
         }
     }

@@ -125,15 +125,17 @@ fn signed_distance<const D: usize, F: ImplicitField<D>>(wall: &F, x: &Vector<D>)
     signed_distance_normal(wall, x).0
 }
 
-/// The signed distance and the unit normal pointing in front of the wall.
+/// The signed first-order distance `f / |grad f|` and the unit normal pointing in front of
+/// the wall (infinite, signed as `f`, where the gradient vanishes), from one evaluation.
 fn signed_distance_normal<const D: usize, F: ImplicitField<D>>(
     wall: &F,
     x: &Vector<D>,
 ) -> (f64, Vector<D>) {
-    let (d, n) = wall.distance_normal(x);
-    if wall.value(x) >= 0.0 {
-        (d, n)
+    let (f, g) = wall.eval(x);
+    let norm = g.norm();
+    if norm > 0.0 && norm.is_finite() {
+        (f / norm, g / norm)
     } else {
-        (-d, n)
+        (f64::INFINITY.copysign(f), Vector::<D>::zeros())
     }
 }
