@@ -25,6 +25,7 @@
 //! (`wall.laplacian = "none"`: 2.2% flat, 3.0% corrected), so these bounds do not see it.
 
 use imps::analysis::{hydrostatic_report, HydrostaticReport};
+use imps::boundary::continuum::ContinuumSums;
 use imps::boundary::FlatWallTable;
 use imps::geometry::{ImplicitField, Vector};
 use imps::kernel::weight;
@@ -266,5 +267,134 @@ fn sixty_degree_wedge_both_models_stay_stable() {
         f.report.rms_averaged < 0.06,
         "flat: near-wall RMS {:.2}%",
         100.0 * f.report.rms_averaged
+    );
+}
+
+/// The wedge tank's four planes `(point, unit normal into the fluid)`.
+fn wedge_planes() -> [(Vector<2>, Vector<2>); 4] {
+    let r = FRAC_1_SQRT_2;
+    [
+        (Vector::<2>::zeros(), Vector::<2>::new(-r, r)),
+        (Vector::<2>::zeros(), Vector::<2>::new(r, r)),
+        (Vector::<2>::new(-0.2, 0.0), Vector::<2>::new(1.0, 0.0)),
+        (Vector::<2>::new(0.2, 0.0), Vector::<2>::new(-1.0, 0.0)),
+    ]
+}
+
+/// `C` of the cell-picture solid (docs/method.md "Corners") at `x`, `s` from the nearest
+/// plane along `n`, by a Cartesian quadrature of spacing `l / 50`, independent of the
+/// solver's ray integration: the solid is everything within `l / 2` in front of the
+/// wall or behind it, and fluid space from which no step of `l / 2` (360 directions)
+/// gets `l` from the wall; the reference is the same sum behind a flat wall.
+fn cell_picture_c(x: &Vector<2>, n: &Vector<2>, s: f64) -> f64 {
+    let planes = wedge_planes();
+    let dist = |y: &Vector<2>| {
+        planes
+            .iter()
+            .map(|(p, m)| (y - p).dot(m))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let solid = |y: &Vector<2>| {
+        let d = dist(y);
+        if d < 0.5 * L {
+            return true;
+        }
+        if d >= L {
+            return false;
+        }
+        !(0..360).any(|a| {
+            let t = (a as f64).to_radians();
+            dist(&(y + Vector::<2>::new(t.cos(), t.sin()) * (0.5 * L))) >= L
+        })
+    };
+    let h = L / 50.0;
+    let k = (RE / h).ceil() as i64;
+    let (mut z, mut w) = (0.0, 0.0);
+    for i in -k..=k {
+        for j in -k..=k {
+            let e = Vector::<2>::new(i as f64 * h, j as f64 * h);
+            let r = e.norm();
+            if r == 0.0 || r >= RE {
+                continue;
+            }
+            let y = x + e;
+            if solid(&y) {
+                z += weight(r, RE);
+            }
+            if e.dot(n) < -(s - 0.5 * L) {
+                w += weight(r, RE);
+            }
+        }
+    }
+    z / w
+}
+
+/// Nodes near a corner take `C` from the continuum integral over the cell-picture solid
+/// (`wall.correction.corners = "continuum"`, the default), nodes near a lone plane take
+/// exactly 1. Before, every node took the dummies' sum averaged over a window along the
+/// wall, which blurred a corner's peak: in the 135-degree corner, one spacing from both
+/// walls, 1.14 against 1.40 for the solid `f <= 0` (1.31 here for the cell picture), and
+/// the particle there was taken for free surface (-12% of `rho g H`).
+#[test]
+fn corner_nodes_take_the_continuum_integral() {
+    let (sim, _) = build_simulation::<2>(&scene("corrected")).expect("case builds");
+    let grid = sim.correction().expect("corrected model has a grid");
+    let wall = sim.wall();
+    let distance = |y: &Vector<2>| wall.distance_normal(y);
+    let continuum = ContinuumSums::<2>::new(RE, L);
+    let r = FRAC_1_SQRT_2;
+    // One spacing from the slope y = x and from the side x = 0.2; on the apex's bisector.
+    let pocket = Vector::<2>::new(0.2 - L, 0.2 - L + L / r);
+    let apex = Vector::<2>::new(0.0, L / r);
+    let cases = [
+        ("135-degree corner", pocket, Vector::<2>::new(-1.0, 0.0)),
+        ("apex", apex, Vector::<2>::new(r, r)),
+    ];
+    let mut reference = Vec::new();
+    for (name, x, n) in cases {
+        let want = cell_picture_c(&x, &n, L);
+        let direct = continuum.ratios(wall, &distance, &x, L, &n).density;
+        assert!(
+            (direct / want - 1.0).abs() < 0.015,
+            "{name}: continuum C = {direct}, cell-picture reference {want}"
+        );
+        // The grid (spacing l / 2) interpolates across the kink `C` has on the corner's
+        // bisector, where the nearest wall changes: measured 1.297 against 1.371 in the
+        // 135-degree corner.
+        let got = grid.eval(&x);
+        assert!(
+            (got / want - 1.0).abs() < 0.07,
+            "{name}: grid C = {got}, cell-picture reference {want}"
+        );
+        reference.push(want);
+    }
+    // The lattice's own value on the apex's bisector (`corner_lattice_density`): measured
+    // 1.732 against 1.696 (the solid `f <= 0` gives 1.83).
+    let table = FlatWallTable::new::<2>(L, RE, 0.2 * L);
+    let lattice = corner_lattice_density(&apex) / table.mean_density(L);
+    assert!(
+        (reference[1] / lattice - 1.0).abs() < 0.03,
+        "apex: cell picture {} against the lattice's {lattice}",
+        reference[1]
+    );
+    // Along the slopes, away from the corners: exactly one.
+    let along = Vector::<2>::new(r, r);
+    let inward = Vector::<2>::new(-r, r);
+    for k in 0..17 {
+        let x = along * ((8.0 + 0.5 * k as f64) * L) + inward * L;
+        assert_eq!(grid.eval(&x), 1.0, "slope at {x:?}");
+    }
+    // The dummies' windowed sum misses the corner's peak.
+    let sc = Scene::load(
+        Path::new(CASE),
+        &[("wall.correction.corners".to_string(), "dummies".to_string())],
+    )
+    .expect("case loads");
+    let (sim, _) = build_simulation::<2>(&sc).expect("case builds");
+    let c = sim.correction().unwrap().eval(&pocket);
+    assert!(
+        c < 0.92 * reference[0],
+        "dummies: C = {c} in the 135-degree corner, reference {}",
+        reference[0]
     );
 }

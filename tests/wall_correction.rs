@@ -25,6 +25,7 @@ fn settings(arrangement: Arrangement) -> PrecomputeSettings {
         dummy,
         calibrate: true,
         smoothing: 3.0 * L,
+        corners: Default::default(),
     }
 }
 

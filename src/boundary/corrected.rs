@@ -20,8 +20,9 @@
 //!   divided by `B(d) = Zbar_flat(d) / Wbar(d)` measured with the same arrangement behind a
 //!   flat wall. A flat wall then gets `C = 1` whatever the arrangement.
 
+use super::continuum::{ContinuumSums, CornerValues};
 use super::flat_wall::{FlatWallTable, FlatWallValues};
-use crate::geometry::{Aabb, ImplicitField, Vector};
+use crate::geometry::{Aabb, ImplicitField, Surfaces, Vector};
 use crate::kernel::weight;
 use crate::neighbors::PointGrid;
 use rayon::prelude::*;
@@ -55,9 +56,12 @@ struct NodeContext<'a, const D: usize> {
     calibration: &'a FlatCalibration,
     width: f64,
     l: f64,
+    /// The continuum sums of nodes near a corner (`None`: the dummies there too).
+    continuum: Option<ContinuumSums<D>>,
 }
 
 impl<'a, const D: usize> NodeContext<'a, D> {
+    #[allow(clippy::too_many_arguments)]
     fn new(
         table: &'a FlatWallTable,
         dummies: &[Vector<D>],
@@ -65,6 +69,7 @@ impl<'a, const D: usize> NodeContext<'a, D> {
         calibration: &'a FlatCalibration,
         width: f64,
         l: f64,
+        corners: CornerValues,
     ) -> Self {
         Self {
             table,
@@ -73,6 +78,45 @@ impl<'a, const D: usize> NodeContext<'a, D> {
             calibration,
             width,
             l,
+            continuum: (corners == CornerValues::Continuum)
+                .then(|| ContinuumSums::new(table.re(), l)),
+        }
+    }
+
+    /// The ratios of a node at `x` (signed distance `s`, normal `n`) where the wall's
+    /// surfaces are known (`crate::boundary::continuum`): the continuum integral if more
+    /// than one surface lies within the reach of the node's value (the kernel, the
+    /// interpolation and the lateral window of the dummy nodes beside it), exactly one if
+    /// the only surface within reach is a plane; `None` (the dummies) otherwise.
+    fn known_ratios<F, G>(
+        &self,
+        wall: &F,
+        distance: &G,
+        x: &Vector<D>,
+        s: f64,
+        n: &Vector<D>,
+        h: f64,
+    ) -> Option<FlatWallValues>
+    where
+        F: ImplicitField<D>,
+        G: Fn(&Vector<D>) -> (f64, Vector<D>),
+    {
+        let continuum = self.continuum.as_ref()?;
+        let re = self.table.re();
+        // Evaluated where the cell-picture solid is at least 0.1 l away and the flat
+        // sums do not vanish; outside, the value at that distance along the normal.
+        let dc = s.clamp(self.band.d_lo.max(0.6 * self.l), re - 0.1 * self.l);
+        let xp = x + n * (dc - s);
+        let mut near = Surfaces::new();
+        let reach = re + 2.0 * h + 0.5 * self.width;
+        if !wall.corner_surfaces(&xp, reach, &mut near) {
+            return None;
+        }
+        match near.len() {
+            0 => None,
+            1 if near.planar() => Some(FlatWallValues::ones()),
+            1 => None,
+            _ => Some(continuum.ratios(wall, distance, &xp, dc, n)),
         }
     }
 }
@@ -93,6 +137,7 @@ impl<const D: usize> CorrectionGrid<D> {
         calibration: &FlatCalibration,
         width: f64,
         l: f64,
+        corners: CornerValues,
     ) -> Self
     where
         F: ImplicitField<D>,
@@ -110,7 +155,7 @@ impl<const D: usize> CorrectionGrid<D> {
             node_distance: vec![f64::INFINITY; total],
         };
         let all: Vec<usize> = (0..total).collect();
-        let ctx = NodeContext::new(table, dummies, band, calibration, width, l);
+        let ctx = NodeContext::new(table, dummies, band, calibration, width, l, corners);
         grid.compute_nodes(wall, &distance, &ctx, &all);
         grid
     }
@@ -169,6 +214,9 @@ impl<const D: usize> CorrectionGrid<D> {
                 if s >= re + 2.0 * h {
                     return (FlatWallValues::ones(), s);
                 }
+                if let Some(v) = ctx.known_ratios(wall, distance, &x, s, &n, h) {
+                    return (v, s);
+                }
                 let dc = s.clamp(ctx.band.d_lo, ctx.band.d_hi);
                 let xp = x + n * (dc - s);
                 let flat = ctx.table.mean_values(dc).times(&ctx.calibration.eval(dc));
@@ -212,6 +260,7 @@ impl<const D: usize> CorrectionGrid<D> {
         calibration: &FlatCalibration,
         width: f64,
         l: f64,
+        corners: CornerValues,
     ) -> NodeValues
     where
         F: ImplicitField<D>,
@@ -220,7 +269,7 @@ impl<const D: usize> CorrectionGrid<D> {
         let ids: Vec<usize> = (0..self.values.len())
             .filter(|&idx| region.contains(&self.node(idx)))
             .collect();
-        let ctx = NodeContext::new(table, dummies, band, calibration, width, l);
+        let ctx = NodeContext::new(table, dummies, band, calibration, width, l, corners);
         self.node_values(wall, &distance, &ctx, ids)
     }
 

@@ -1,6 +1,7 @@
 //! The corrected model's precomputation, end to end: dummy particles on and behind the
 //! wall (Kanetsuki & Nakata, Sec. 3), then the `C_m` grid (Sec. 2.2).
 
+use super::continuum::CornerValues;
 use super::corrected::{CorrectionBand, CorrectionGrid, FlatCalibration};
 use super::dummy::{place_dummies, place_dummies_staged, Arrangement, DummySettings};
 use super::flat_wall::FlatWallTable;
@@ -20,6 +21,8 @@ pub struct PrecomputeSettings {
     pub calibrate: bool,
     /// Width of the lateral average of `Z` along the wall [m].
     pub smoothing: f64,
+    /// Where the nodes near a corner take `C_m` from (`crate::boundary::continuum`).
+    pub corners: CornerValues,
 }
 
 /// A finished precomputation.
@@ -81,6 +84,7 @@ where
         &calibration,
         settings.smoothing,
         l,
+        settings.corners,
     );
     Precomputed {
         grid,

@@ -25,6 +25,9 @@ pub const MAX_SURFACES: usize = 3;
 pub struct Surfaces<const D: usize> {
     len: usize,
     items: [(f64, Vector<D>); MAX_SURFACES],
+    /// Whether a surface within reach is not a plane (a sphere, an expression, a box
+    /// seen from outside, a blend...).
+    curved: bool,
 }
 
 impl<const D: usize> Default for Surfaces<D> {
@@ -38,7 +41,23 @@ impl<const D: usize> Surfaces<D> {
         Self {
             len: 0,
             items: [(f64::INFINITY, Vector::<D>::zeros()); MAX_SURFACES],
+            curved: false,
         }
+    }
+
+    /// Whether every surface within reach is a plane (a `half_space` or a face of a `box`
+    /// seen from inside).
+    pub fn planar(&self) -> bool {
+        !self.curved
+    }
+
+    /// [`Surfaces::push`] for a surface that need not be a plane: it makes the set
+    /// curved unless it is certainly out of reach.
+    fn push_curved(&mut self, (f, g): ValueGrad<D>, reach: f64) {
+        let norm = g.norm();
+        let far = norm > 0.0 && norm.is_finite() && f.is_finite() && f / norm >= reach;
+        self.curved |= !far;
+        self.push((f, g), reach);
     }
 
     pub fn len(&self) -> usize {
@@ -108,7 +127,11 @@ impl<const D: usize> Shape<D> {
             Shape::Difference(a, b) => {
                 a.corner_surfaces(x, p, reach, out);
                 let (f, g) = b.eval(x, p);
-                out.push((-f, -g), reach);
+                if b.is_plane() {
+                    out.push((-f, -g), reach);
+                } else {
+                    out.push_curved((-f, -g), reach);
+                }
             }
             Shape::Box {
                 center,
@@ -123,7 +146,7 @@ impl<const D: usize> Shape<D> {
                         out.push((h[k] - d[k].abs(), g), reach);
                     }
                 } else {
-                    out.push(self.eval(x, p), reach);
+                    out.push_curved(self.eval(x, p), reach);
                 }
             }
             Shape::Translate { offset, shape } => {
@@ -141,11 +164,22 @@ impl<const D: usize> Shape<D> {
                     .map_or(Vector::<D>::zeros(), |c| resolve(c, p));
                 let mut inner = Surfaces::new();
                 shape.corner_surfaces(&(rot.transpose() * (x - c) + c), p, reach, &mut inner);
+                out.curved |= inner.curved;
                 for &(d, n) in inner.rotated(&rot).as_slice() {
                     out.push((d, n), reach);
                 }
             }
-            _ => out.push(self.eval(x, p), reach),
+            Shape::HalfSpace { .. } => out.push(self.eval(x, p), reach),
+            _ => out.push_curved(self.eval(x, p), reach),
+        }
+    }
+
+    /// Whether the shape is a plane (a `half_space`, possibly moved).
+    fn is_plane(&self) -> bool {
+        match self {
+            Shape::HalfSpace { .. } => true,
+            Shape::Translate { shape, .. } | Shape::Rotate { shape, .. } => shape.is_plane(),
+            _ => false,
         }
     }
 }

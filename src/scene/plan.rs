@@ -67,6 +67,7 @@ pub fn precompute_settings<const D: usize>(
         dummy,
         calibrate: c.calibrate,
         smoothing: c.smoothing * l,
+        corners: c.corners,
     }
 }
 

@@ -402,6 +402,11 @@ pub struct CorrectionSection {
     /// Width (in `l`) of the window along the wall over which `Z` is averaged.
     #[serde(default = "default_smoothing")]
     pub smoothing: f64,
+    /// Where grid nodes with more than one wall surface within reach (corners) take
+    /// `C_m` from: `continuum` (the kernel's integral over the solid, noise-free) or
+    /// `dummies` (as every other node; the paper's method alone).
+    #[serde(default)]
+    pub corners: crate::boundary::CornerValues,
     /// When the wall changes, grid nodes whose wall distance moved by more than this (in
     /// `l`) since their value was computed are recomputed, with their neighbourhood.
     #[serde(default = "default_recompute_tolerance")]
@@ -461,6 +466,7 @@ impl Default for CorrectionSection {
             seed: default_seed(),
             calibrate: true,
             smoothing: default_smoothing(),
+            corners: Default::default(),
             recompute_tolerance: default_recompute_tolerance(),
             refresh: None,
             refresh_lag: default_refresh_lag(),

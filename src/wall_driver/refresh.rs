@@ -144,6 +144,7 @@ impl Plan {
             &self.calibration,
             s.smoothing,
             s.dummy.spacing,
+            s.corners,
         );
         Done {
             values,
