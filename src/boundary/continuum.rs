@@ -29,7 +29,7 @@
 //! bisection, and each interval is integrated exactly.
 
 use super::flat_wall::FlatWallValues;
-use crate::geometry::{ImplicitField, Vector};
+use crate::geometry::{ImplicitField, Surfaces, Vector};
 use serde::{Deserialize, Serialize};
 
 /// Where a grid node's `C_m` comes from near a corner (`wall.correction.corners`).
@@ -45,10 +45,11 @@ pub enum CornerValues {
 
 /// Samples per `l` along a ray before bisection.
 const SAMPLES_PER_L: f64 = 4.0;
-/// Bisection steps per crossing (the crossing is found to `l / (4 2^12)`).
-const BISECTIONS: usize = 12;
-/// Directions of the fixed set the reachability test tries, besides the local normal.
-const REACH_DIRECTIONS_2D: usize = 16;
+/// Bisection steps per crossing (the crossing is found to `l / (4 2^8)`).
+const BISECTIONS: usize = 8;
+/// Directions of the angular quadrature: in 2D evenly spaced, in 3D a Fibonacci sphere.
+const DIRECTIONS_2D: usize = 256;
+const DIRECTIONS_3D: usize = 256;
 
 /// The continuum wall sums of a kernel of radius `re` at number density `1 / l^D`.
 #[derive(Clone, Debug)]
@@ -58,14 +59,12 @@ pub struct ContinuumSums<const D: usize> {
     /// Unit directions of the angular quadrature, each of weight `solid_angle`.
     directions: Vec<Vector<D>>,
     solid_angle: f64,
-    /// Unit directions the reachability test steps along.
-    steps: Vec<Vector<D>>,
 }
 
 impl<const D: usize> ContinuumSums<D> {
     pub fn new(re: f64, l: f64) -> Self {
         let (directions, solid_angle) = if D == 2 {
-            let n = 256;
+            let n = DIRECTIONS_2D;
             let dirs = (0..n)
                 .map(|k| {
                     let t = (k as f64 + 0.5) / n as f64 * std::f64::consts::TAU;
@@ -74,28 +73,17 @@ impl<const D: usize> ContinuumSums<D> {
                 .collect();
             (dirs, std::f64::consts::TAU / n as f64)
         } else {
-            let n = 1024;
+            let n = DIRECTIONS_3D;
             (
                 fibonacci_sphere::<D>(n),
                 4.0 * std::f64::consts::PI / n as f64,
             )
-        };
-        let steps = if D == 2 {
-            (0..REACH_DIRECTIONS_2D)
-                .map(|k| {
-                    let t = k as f64 / REACH_DIRECTIONS_2D as f64 * std::f64::consts::TAU;
-                    unit::<D>(&[t.cos(), t.sin(), 0.0])
-                })
-                .collect()
-        } else {
-            fibonacci_sphere::<D>(48)
         };
         Self {
             re,
             l,
             directions,
             solid_angle,
-            steps,
         }
     }
 
@@ -138,12 +126,25 @@ impl<const D: usize> ContinuumSums<D> {
         if d >= l {
             return false;
         }
-        // Reachable if a step of `l / 2` gets at least `l` from the wall.
+        // Reachable if a step of `l / 2` gets at least `l` from the wall: along the
+        // normal, or, in a corner, the shortest step that clears every plane of the
+        // corner within `1.5 l` (a step `t u` raises the distance to surface `k` by
+        // `t u.n_k`), checked against the wall itself.
         let clear = |u: &Vector<D>| {
             let c = y + u * (0.5 * l);
-            wall.value(&c) > 0.0 && distance(&c).0 >= l
+            wall.value(&c) > 0.0 && distance(&c).0 >= l * (1.0 - 1e-9)
         };
-        !(clear(&normal) || self.steps.iter().any(clear))
+        if clear(&normal) {
+            return false;
+        }
+        let mut near = Surfaces::new();
+        wall.corner_surfaces(y, 1.5 * l, &mut near);
+        let need: Vec<(f64, Vector<D>)> = near
+            .as_slice()
+            .iter()
+            .map(|&(d, n)| ((l - d) / (0.5 * l), n))
+            .collect();
+        !matches!(shortest_step(&need), Some(u) if u.norm() <= 1.0 && clear(&u))
     }
 
     /// The sums at `x` in the frame of `n` over the region where `solid` holds.
@@ -214,6 +215,41 @@ impl<const D: usize> ContinuumSums<D> {
         out.t_nn += c * c * density;
         out.t_tt += (1.0 - c * c) / (D - 1) as f64 * density;
     }
+}
+
+/// The shortest `u` with `u.n_k >= a_k` for every `(a_k, n_k)` of `need` (at most three):
+/// over the sets of active constraints, `u = sum lambda_i n_i` with `lambda >= 0` solving
+/// the Gram system, the shortest that satisfies all; `None` if none does.
+fn shortest_step<const D: usize>(need: &[(f64, Vector<D>)]) -> Option<Vector<D>> {
+    let k = need.len();
+    let mut best: Option<Vector<D>> = None;
+    for mask in 1u32..(1 << k) {
+        let act: Vec<usize> = (0..k).filter(|i| mask & (1 << i) != 0).collect();
+        let m = act.len();
+        let mut g = nalgebra::DMatrix::<f64>::zeros(m, m);
+        let mut a = nalgebra::DVector::<f64>::zeros(m);
+        for (r, &i) in act.iter().enumerate() {
+            a[r] = need[i].0;
+            for (c, &j) in act.iter().enumerate() {
+                g[(r, c)] = need[i].1.dot(&need[j].1);
+            }
+        }
+        let Some(lambda) = g.lu().solve(&a) else {
+            continue;
+        };
+        if lambda.iter().any(|&v| v < 0.0 || !v.is_finite()) {
+            continue;
+        }
+        let u = act
+            .iter()
+            .zip(lambda.iter())
+            .fold(Vector::<D>::zeros(), |u, (&i, &v)| u + need[i].1 * v);
+        let feasible = need.iter().all(|(a, n)| u.dot(n) >= a - 1e-12);
+        if feasible && best.is_none_or(|b| u.norm() < b.norm()) {
+            best = Some(u);
+        }
+    }
+    best
 }
 
 /// `int_a^b (re / r - 1) r^k dr`.
