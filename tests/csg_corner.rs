@@ -8,18 +8,20 @@
 //!
 //! The 60-degree variant (`cases/wedge_tank_60.toml`) is the last test.
 //!
-//! Measured over four initial lattices (`tools/model_spread.sh cases/wedge_tank.toml
-//! --average-last 150`, fractions of `rho g H`; see docs/method.md):
+//! Measured over four initial lattices before the corners' `C_m` came from the continuum
+//! (`tools/model_spread.sh cases/wedge_tank.toml --average-last 150`, fractions of
+//! `rho g H`; see docs/method.md):
 //!
 //! | model | near-wall RMS | within 2 re of the apex | mean C there |
 //! |---|---|---|---|
 //! | flat | 2.19 (2.00-2.46) | 2.61 (2.51-2.67) | 1 |
 //! | corrected | 2.47 (2.36-2.63) | 2.79 (2.21-3.26) | 1.11 (1.105-1.113) |
 //!
-//! The corrected model is *not* better here (worse on every lattice), so no ranking is
-//! asserted; the bounds below were set on figures taken against the particles' final
-//! heights (corrected 2.97 / 3.88), 0.4 points (whole wall) and 0.8 points (apex) over
-//! that worst lattice. Dropping the
+//! The corrected model was *not* better then; the bounds below were set on figures taken
+//! against the particles' final heights (corrected 2.97 / 3.88), 0.4 points (whole wall)
+//! and 0.8 points (apex) over that worst lattice. With the continuum at corners it is
+//! better than the flat one on every corner case
+//! (`corrected_model_beats_the_flat_one_in_corners`). Dropping the
 //! mirrored gradient wall term (`wall.gradient = "push"`) raises the near-wall RMS to
 //! 13.7% and the apex's to 16%; the mirrored Laplacian term is within noise on this tank
 //! (`wall.laplacian = "none"`: 2.2% flat, 3.0% corrected), so these bounds do not see it.
@@ -397,4 +399,44 @@ fn corner_nodes_take_the_continuum_integral() {
         "dummies: C = {c} in the 135-degree corner, reference {}",
         reference[0]
     );
+}
+
+/// Issue 13's corner accuracy, with `C_m` from the continuum at corners (the default):
+/// on the acute wedges the corrected model is more accurate than the flat one, and below
+/// 3% of `rho g H` on the 30-degree wedge; on the 90-degree wedge and the box it is within
+/// the flat model's spread (bounds only). Measured over four initial lattices
+/// (docs/method.md "Corners"), near-wall RMS, corrected against flat: 30 degrees
+/// 1.79-1.90% against 3.62-4.15%, 60 degrees 2.51-2.77% against 2.91-3.04%, 90 degrees
+/// 1.00-1.25% against 1.02-1.17%, the box 0.79-0.87% against 0.77-0.94%. Here the default
+/// lattice, time-averaged over the last 3000 steps (the 30-degree wedge, which never quite
+/// comes to rest: the last 10000 of 15000). With the dummies at corners
+/// (`wall.correction.corners = "dummies"`) the corrected model was worse than the flat one
+/// on each of these (on the 30-degree wedge 4.72% against 3.89%, the last 3000 steps).
+#[test]
+fn corner_accuracy_of_the_corrected_model() {
+    for (case, average, bound, ranked) in [
+        ("cases/wedge_tank_30.toml", 10000, 0.03, true),
+        ("cases/wedge_tank_60.toml", 3000, 0.03, true),
+        ("cases/wedge_tank.toml", 3000, 0.015, false),
+        ("cases/box_tank.toml", 1500, 0.011, false),
+    ] {
+        let c = run_case(case, "corrected", average);
+        assert_eq!(c.escaped + c.non_finite, 0, "{case}: escaped or non-finite");
+        let rc = c.report.rms_averaged;
+        assert!(
+            rc < bound,
+            "{case}: corrected near-wall RMS {:.2}% (bound {:.1}%)",
+            100.0 * rc,
+            100.0 * bound
+        );
+        if ranked {
+            let rf = run_case(case, "flat", average).report.rms_averaged;
+            assert!(
+                rc < rf,
+                "{case}: near-wall RMS corrected {:.2}%, flat {:.2}%",
+                100.0 * rc,
+                100.0 * rf
+            );
+        }
+    }
 }
