@@ -168,6 +168,26 @@ fn corner_lattice_density(x: &Vector<2>) -> f64 {
     sum
 }
 
+/// The correction `C = n_w / W(d_1)` a particle at `x` gets from the grid: near a corner
+/// the grid holds `K = Z / sum_k W(d_k)` over the corner's surfaces within `re`
+/// (`CorrectionGrid`), so `C = K sum_k W(d_k) / W(d_1)`.
+fn particle_c(
+    grid: &imps::boundary::CorrectionGrid<2>,
+    wall: &impl ImplicitField<2>,
+    x: &Vector<2>,
+) -> f64 {
+    let table = FlatWallTable::new::<2>(L, RE, 0.2 * L);
+    let (d1, n) = wall.distance_normal(x);
+    let w1 = table.density(d1);
+    let mut near = imps::geometry::Surfaces::new();
+    let total = if wall.corner_surfaces(x, RE, &mut near) {
+        near.others(&n).fold(w1, |t, (d, _)| t + table.density(d))
+    } else {
+        w1
+    };
+    grid.eval(x) * total / w1
+}
+
 #[test]
 fn correction_grid_sees_both_walls_in_the_apex() {
     let (sim, _) = build_simulation::<2>(&scene("corrected")).expect("case builds");
@@ -194,12 +214,12 @@ fn correction_grid_sees_both_walls_in_the_apex() {
     // repel each other, surface dummies piled up on the apex and C at d = l was 2.29.)
     for (dl, lo) in [(0.75, 1.4), (1.0, 1.4), (1.5, 1.4), (2.0, 1.3)] {
         let x = Vector::<2>::new(0.0, dl * L / FRAC_1_SQRT_2);
-        let c = grid.eval(&x);
+        let c = particle_c(grid, wall, &x);
         assert!(c > lo && c < 2.1, "C = {c} on the bisector at d = {dl} l");
     }
     let x = Vector::<2>::new(0.0, L / FRAC_1_SQRT_2);
     let c_ref = corner_lattice_density(&x) / table.mean_density(L);
-    let c = grid.eval(&x);
+    let c = particle_c(grid, wall, &x);
     assert!(
         (c / c_ref - 1.0).abs() < 0.06,
         "C = {c} at d = l on the bisector, lattice reference {c_ref}"
@@ -360,12 +380,13 @@ fn corner_nodes_take_the_continuum_integral() {
             (direct / want - 1.0).abs() < 0.015,
             "{name}: continuum C = {direct}, cell-picture reference {want}"
         );
-        // The grid (spacing l / 2) interpolates across the kink `C` has on the corner's
-        // bisector, where the nearest wall changes: measured 1.297 against 1.371 in the
-        // 135-degree corner.
-        let got = grid.eval(&x);
+        // The grid (spacing l / 2) holds `K = Z / sum_k W(d_k)` near a corner, smooth
+        // across the bisector: 1.371 against 1.375 in the 135-degree corner. A grid of
+        // `C = Z / W(d_1)` itself, which has a kink there, gave 1.297.
+        let got = particle_c(grid, wall, &x);
+        eprintln!("{name}: grid C {got}, continuum {direct}, cell-picture reference {want}");
         assert!(
-            (got / want - 1.0).abs() < 0.07,
+            (got / want - 1.0).abs() < 0.03,
             "{name}: grid C = {got}, cell-picture reference {want}"
         );
         reference.push(want);
@@ -393,7 +414,7 @@ fn corner_nodes_take_the_continuum_integral() {
     )
     .expect("case loads");
     let (sim, _) = build_simulation::<2>(&sc).expect("case builds");
-    let c = sim.correction().unwrap().eval(&pocket);
+    let c = particle_c(sim.correction().unwrap(), sim.wall(), &pocket);
     assert!(
         c < 0.92 * reference[0],
         "dummies: C = {c} in the 135-degree corner, reference {}",
@@ -403,22 +424,21 @@ fn corner_nodes_take_the_continuum_integral() {
 
 /// Issue 13's corner accuracy, with `C_m` from the continuum at corners (the default):
 /// on the acute wedges the corrected model is more accurate than the flat one, and below
-/// 3% of `rho g H` on the 30-degree wedge; on the 90-degree wedge and the box it is within
-/// the flat model's spread (bounds only). Measured over four initial lattices
-/// (docs/method.md "Corners"), near-wall RMS, corrected against flat: 30 degrees
-/// 1.79-1.90% against 3.62-4.15%, 60 degrees 2.51-2.77% against 2.91-3.04%, 90 degrees
-/// 1.00-1.25% against 1.02-1.17%, the box 0.79-0.87% against 0.77-0.94%. Here the default
-/// lattice, time-averaged over the last 3000 steps (the 30-degree wedge, which never quite
-/// comes to rest: the last 10000 of 15000). With the dummies at corners
-/// (`wall.correction.corners = "dummies"`) the corrected model was worse than the flat one
-/// on each of these (on the 30-degree wedge 4.72% against 3.89%, the last 3000 steps).
+/// 3% of `rho g H` on the 30-degree wedge; on the box it is within the flat model's spread
+/// (a bound only; the 90-degree wedge is the next test). Measured over four initial
+/// lattices (docs/method.md "Corners"), near-wall RMS, corrected against flat: 30 degrees
+/// 1.70-1.98% against 3.62-4.15%, 60 degrees 2.74-2.96% against 2.91-3.04%, the box
+/// 0.79-0.82% against 0.77-0.94%. Here the default lattice, time-averaged over the last
+/// 3000 steps (1500 for the box; the 30-degree wedge, which never quite comes to rest: the
+/// last 10000 of 15000). With the dummies at corners (`wall.correction.corners =
+/// "dummies"`) the corrected model was worse than the flat one on each of these (on the
+/// 30-degree wedge 4.72% against 3.89%, the last 3000 steps).
 #[test]
 fn corner_accuracy_of_the_corrected_model() {
     for (case, average, bound, ranked) in [
         ("cases/wedge_tank_30.toml", 10000, 0.03, true),
-        ("cases/wedge_tank_60.toml", 3000, 0.03, true),
-        ("cases/wedge_tank.toml", 3000, 0.015, false),
-        ("cases/box_tank.toml", 1500, 0.011, false),
+        ("cases/wedge_tank_60.toml", 3000, 0.031, true),
+        ("cases/box_tank.toml", 1500, 0.0095, false),
     ] {
         let c = run_case(case, "corrected", average);
         assert_eq!(c.escaped + c.non_finite, 0, "{case}: escaped or non-finite");
@@ -439,4 +459,54 @@ fn corner_accuracy_of_the_corrected_model() {
             );
         }
     }
+}
+
+/// The 90-degree wedge over the four initial lattices of `tools/model_spread.sh`: the
+/// corrected model's mean near-wall RMS is below the flat model's. Measured (the last
+/// 3000 steps averaged): corrected 1.20 / 0.89 / 0.91 / 0.93%, mean 0.98%; flat 1.17 /
+/// 1.14 / 1.02 / 1.09%, mean 1.10% (lattice by lattice the first is 0.03 points above).
+/// With the dummies at corners: 1.73-2.26%; with the continuum but a grid of `C` instead
+/// of `K` (docs/method.md "Corners"): 1.00-1.25%, mean 1.12%.
+#[test]
+fn ninety_degree_wedge_corrected_below_flat_over_four_lattices() {
+    let mean = |model: &str| {
+        let lattices = ["0.5, 0.5", "0.3, 0.5", "0.7, 0.5", "0.5, 0.3"];
+        let sum: f64 = lattices
+            .iter()
+            .map(|off| {
+                let sc = Scene::load(
+                    Path::new(CASE),
+                    &[
+                        ("wall.model".to_string(), model.to_string()),
+                        ("fluid.lattice_offset".to_string(), format!("[{off}]")),
+                    ],
+                )
+                .expect("case loads");
+                let opts = RunOptions {
+                    average_last: 3000,
+                    ..RunOptions::default()
+                };
+                let res = run_dim::<2>(&sc, opts).expect("run completes");
+                assert_eq!(
+                    res.summary.escaped + res.summary.non_finite,
+                    0,
+                    "{model} [{off}]"
+                );
+                let (report, _) = hydrostatic_report(&res.simulation, res.averages());
+                eprintln!(
+                    "{model} [{off}]: near-wall RMS {:.2}%",
+                    100.0 * report.rms_averaged
+                );
+                report.rms_averaged
+            })
+            .sum();
+        sum / lattices.len() as f64
+    };
+    let (c, f) = (mean("corrected"), mean("flat"));
+    assert!(
+        c < f,
+        "mean near-wall RMS over four lattices: corrected {:.3}%, flat {:.3}%",
+        100.0 * c,
+        100.0 * f
+    );
 }

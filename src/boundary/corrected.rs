@@ -83,6 +83,36 @@ impl<'a, const D: usize> NodeContext<'a, D> {
         }
     }
 
+    /// `W(d_1) / sum_k W(d_k)` at `x` (signed distance `s`, normal `n`), over the surfaces
+    /// of a corner within `re` as a particle there sees them (`crate::mps::wall_terms`);
+    /// 1 away from corners. A node near a corner stores `C_m` times it,
+    /// `K_m = Z_m / sum_k W(d_k)`: the dummies' (or the continuum's) density over the flat
+    /// sum of the corner's surfaces, which is smooth across the corner's bisector where
+    /// `C = Z / W(d_1)` has a kink (the nearest wall changes there), so it interpolates
+    /// without cutting the corner's peak.
+    fn corner_share<F: ImplicitField<D>>(
+        &self,
+        wall: &F,
+        x: &Vector<D>,
+        s: f64,
+        n: &Vector<D>,
+    ) -> f64 {
+        let re = self.table.re();
+        let mut near = Surfaces::new();
+        if !(s < re && wall.corner_surfaces(x, re, &mut near)) {
+            return 1.0;
+        }
+        let w1 = self.table.density(s.max(0.0));
+        let total = near
+            .others(n)
+            .fold(w1, |t, (d, _)| t + self.table.density(d.max(0.0)));
+        if w1 > 0.0 && total > 0.0 {
+            w1 / total
+        } else {
+            1.0
+        }
+    }
+
     /// The ratios of a node at `x` (signed distance `s`, normal `n`) where the wall's
     /// surfaces are known (`crate::boundary::continuum`): the continuum integral if more
     /// than one surface lies within the reach of the node's value (the kernel, the
@@ -214,8 +244,9 @@ impl<const D: usize> CorrectionGrid<D> {
                 if s >= re + 2.0 * h {
                     return (FlatWallValues::ones(), s);
                 }
+                let share = ctx.corner_share(wall, &x, s, &n);
                 if let Some(v) = ctx.known_ratios(wall, distance, &x, s, &n, h) {
-                    return (v, s);
+                    return (v.scaled(share), s);
                 }
                 let dc = s.clamp(ctx.band.d_lo, ctx.band.d_hi);
                 let xp = x + n * (dc - s);
@@ -226,7 +257,7 @@ impl<const D: usize> CorrectionGrid<D> {
                 } else {
                     FlatWallValues::ones()
                 };
-                (v, s)
+                (v.scaled(share), s)
             })
             .collect();
         let (values, distances) = out.into_iter().unzip();

@@ -72,6 +72,18 @@ impl<const D: usize> Surfaces<D> {
         &self.items[..self.len]
     }
 
+    /// The surfaces whose normal differs from `normal` (the nearest surface's): a corner's
+    /// further surfaces.
+    pub fn others<'a>(
+        &'a self,
+        normal: &'a Vector<D>,
+    ) -> impl Iterator<Item = (f64, Vector<D>)> + 'a {
+        self.as_slice()
+            .iter()
+            .filter(|s| s.1.dot(normal) < 1.0 - 1e-9)
+            .copied()
+    }
+
     /// Add the surface `(f, grad f)` if its distance is below `reach`, keeping the nearest
     /// [`MAX_SURFACES`] in order.
     pub fn push(&mut self, (f, g): ValueGrad<D>, reach: f64) {

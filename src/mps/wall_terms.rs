@@ -193,10 +193,8 @@ pub fn corner_extras<const D: usize, F: ImplicitField<D>>(
         return None;
     }
     let mut extra = Surfaces::new();
-    for &(d, n) in all.as_slice() {
-        if n.dot(normal) < 1.0 - 1e-9 {
-            extra.push((d, n), reach);
-        }
+    for (d, n) in all.others(normal) {
+        extra.push((d, n), reach);
     }
     (!extra.is_empty()).then_some(extra)
 }

@@ -50,10 +50,11 @@ impl<const D: usize> WallWeightModel<D> for Corrected<'_, D> {
         )
     }
 
-    /// The dummies' density `Z = C W(d_1)` of the corner is shared among its surfaces in
-    /// proportion to their flat densities: every surface's sums are its flat ones times
-    /// `C' = C W(d_1) / sum_k W(d_k)` (as `terms` says), so `n_iw` stays `Z` while each
-    /// surface's gradient and Laplacian terms act along its own normal.
+    /// Near a corner the grid holds `K = Z / sum_k W(d_k)`, the corner's density (the
+    /// dummies' or the continuum's) over the flat sum of its surfaces
+    /// (`CorrectionGrid`): every surface's sums are its flat ones times `K` (as `terms`
+    /// says), so `n_iw = Z` while each surface's gradient and Laplacian terms act along its
+    /// own normal. The sample's `correction` reports `C = Z / W(d_1)`.
     fn corner(&self, nearest: WallSample<D>, extra: &[(f64, Vector<D>)]) -> WallSample<D> {
         let w1 = self.table.eval(nearest.distance.max(0.0)).density;
         let mut flats = [FlatWallValues::default(); MAX_SURFACES - 1];
@@ -64,7 +65,6 @@ impl<const D: usize> WallWeightModel<D> for Corrected<'_, D> {
         if !(w1 > 0.0 && total > 0.0) {
             return nearest;
         }
-        let share = w1 / total;
         // `v` times `k` where the correction reaches (`terms`).
         let times = |v: &FlatWallValues, k: f64| match self.terms {
             CorrectionTerms::Density => FlatWallValues {
@@ -74,15 +74,15 @@ impl<const D: usize> WallWeightModel<D> for Corrected<'_, D> {
             CorrectionTerms::Scaled | CorrectionTerms::Measured => v.scaled(k),
         };
         let mut s = nearest;
-        s.values = times(&s.values, share);
-        let c = nearest.correction * share;
+        let k = nearest.correction;
         for ((e, &(d, n)), flat) in s.extra.iter_mut().zip(extra).zip(&flats) {
             *e = Extra {
                 distance: d,
                 normal: n,
-                values: times(flat, c),
+                values: times(flat, k),
             };
         }
+        s.correction = k * total / w1;
         s
     }
 }
