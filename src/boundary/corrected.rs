@@ -133,9 +133,10 @@ impl<'a, const D: usize> NodeContext<'a, D> {
     {
         let continuum = self.continuum.as_ref()?;
         let re = self.table.re();
-        // Evaluated where the cell-picture solid is at least 0.1 l away and the flat
-        // sums do not vanish; outside, the value at that distance along the normal.
-        let dc = s.clamp(self.band.d_lo.max(0.6 * self.l), re - 0.1 * self.l);
+        // Evaluated no nearer the wall than the cell picture's solid (`l / 2`: a particle
+        // reinserted there has the solid at its feet) and where the flat sums do not
+        // vanish; outside, the value at that distance along the normal.
+        let dc = s.clamp(self.band.d_lo.max(0.5 * self.l), re - 0.1 * self.l);
         let xp = x + n * (dc - s);
         let mut near = Surfaces::new();
         let reach = re + 2.0 * h + 0.5 * self.width;
