@@ -212,46 +212,51 @@ fn thin_walled_container() {
     }
 }
 
-/// A plate half a spacing thick between two water levels (`cases/baffle_tank.toml`, flat
-/// model): no particle gets through it and the levels stay apart.
+/// A plate half a spacing thick between two water levels (`cases/baffle_tank.toml`), with
+/// both models: no particle gets through it and the levels stay apart. The corrected model
+/// let 17 of 432 particles through and did not settle (median speed 0.40 m/s, 25 retries)
+/// until corner nodes held `K` instead of `C` (docs/method.md "Corners").
 #[test]
 fn thin_baffle_between_two_levels() {
-    let sc = scene("cases/baffle_tank.toml", &[]);
-    let left = |sim: &Simulation<2, imps::geometry::Wall<2>>| {
-        let p = &sim.particles().position;
-        p.iter().filter(|x| x.x < 0.2).count()
-    };
-    let mut r = Runner::<2>::new(&sc).unwrap();
-    let (n, l0) = (r.simulation().particles().len(), left(r.simulation()));
-    for k in 1..=3000 {
-        r.step().unwrap_or_else(|e| panic!("baffle: step {k}: {e}"));
-        if k % 100 == 0 {
-            assert_eq!(
-                left(r.simulation()),
-                l0,
-                "step {k}: particles crossed the plate"
-            );
+    for model in ["flat", "corrected"] {
+        let name = format!("thin baffle, {model}");
+        let sc = scene("cases/baffle_tank.toml", &[("wall.model", model)]);
+        let left = |sim: &Simulation<2, imps::geometry::Wall<2>>| {
+            let p = &sim.particles().position;
+            p.iter().filter(|x| x.x < 0.2).count()
+        };
+        let mut r = Runner::<2>::new(&sc).unwrap();
+        let (n, l0) = (r.simulation().particles().len(), left(r.simulation()));
+        for k in 1..=3000 {
+            r.step().unwrap_or_else(|e| panic!("{name}: step {k}: {e}"));
+            if k % 100 == 0 {
+                assert_eq!(
+                    left(r.simulation()),
+                    l0,
+                    "{name}: step {k}: particles crossed the plate"
+                );
+            }
         }
+        let sim = r.simulation();
+        let top = |right: bool| {
+            let p = &sim.particles().position;
+            p.iter()
+                .filter(|x| (x.x >= 0.2) == right)
+                .map(|x| x.y)
+                .fold(f64::MIN, f64::max)
+        };
+        assert!(
+            top(false) > 0.2 && top(true) < 0.12,
+            "{name}: levels {} and {}",
+            top(false),
+            top(true)
+        );
+        assert_eq!(sim.particles().len(), n);
+        drop(r);
+        let f = run::<2>(&name, &sc, 3000, 50, 0.0, 0);
+        check(&name, &f, 0.0);
+        assert!(f.summary.median_speed < 0.05, "{name}: not at rest");
     }
-    let sim = r.simulation();
-    let top = |right: bool| {
-        let p = &sim.particles().position;
-        p.iter()
-            .filter(|x| (x.x >= 0.2) == right)
-            .map(|x| x.y)
-            .fold(f64::MIN, f64::max)
-    };
-    assert!(
-        top(false) > 0.2 && top(true) < 0.12,
-        "levels {} and {}",
-        top(false),
-        top(true)
-    );
-    assert_eq!(sim.particles().len(), n);
-    drop(r);
-    let f = run::<2>("thin baffle, flat", &sc, 3000, 50, 0.0, 0);
-    check("thin baffle", &f, 0.0);
-    assert!(f.summary.median_speed < 0.05, "not at rest");
 }
 
 /// Fast and rotating walls: the piston pushed 0.08 m in 0.8 s (up to 0.16 m/s, twice the
