@@ -20,8 +20,10 @@
 //! reaches `l / 2` in front of the wall. Fluid space no particle cell can reach (the tip
 //! of an acute wedge, narrower than a particle) is solid too: a point is reachable when
 //! some point within `l / 2` of it is at least `l` from the wall. On the bisector of a
-//! 90-degree corner aligned with the lattice this gives the lattice's own `C` (1.695 against
-//! 1.70 at `d = l`); the plain solid `f <= 0` gives 1.83 there.
+//! 90-degree corner aligned with the lattice this gives about the lattice's own `C` (1.73
+//! against 1.70 at `d = l`); the plain solid `f <= 0` gives 1.83 there. Near a corner the
+//! grid stores these values over the flat sum of the corner's surfaces (`K`, see
+//! `crate::boundary::corrected`), and nodes near a lone plane take exactly 1.
 //!
 //! Each integral is taken along rays from the node (polar or spherical coordinates), where
 //! the kernel's moments are polynomials in `r` times `r^{D-1}` (the kernel `re / r - 1`,
@@ -304,8 +306,8 @@ mod tests {
     use crate::boundary::FlatWallTable;
 
     /// The lattice table is the continuum of the cell picture (the solid reaching `l / 2`
-    /// in front of the wall), not of the solid behind the wall: measured within 5-13% of
-    /// the cell picture at `d = 1 .. 2.5 l`, and 45-77% above the plain solid's.
+    /// in front of the wall), not of the solid behind the wall: measured within 6-13% of
+    /// the cell picture at `d = 1 .. 2.5 l`; the plain solid's is 45-77% below it.
     #[test]
     fn the_lattice_table_is_the_cell_pictures_continuum() {
         let (l, re) = (1.0, 3.1);
