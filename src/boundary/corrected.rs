@@ -19,6 +19,12 @@
 //!   exactly (Poisson-disk sets come out a few percent denser near the wall), so `C_m` is
 //!   divided by `B(d) = Zbar_flat(d) / Wbar(d)` measured with the same arrangement behind a
 //!   flat wall. A flat wall then gets `C = 1` whatever the arrangement.
+//!
+//! Where the wall has corners (issue 13, docs/method.md "Corners"), a node that more than
+//! one surface reaches takes the continuum integral of `crate::boundary::continuum`
+//! instead of the dummies (`wall.correction.corners`), a node that only a plane reaches
+//! takes 1, and a node near a corner stores `K_m = Z_m / sum_k W(d_k)` over the corner's
+//! surfaces, smooth across the corner's bisector ([`NodeContext`]'s `corner_share`).
 
 use super::continuum::{ContinuumSums, CornerValues};
 use super::flat_wall::{FlatWallTable, FlatWallValues};
