@@ -24,7 +24,7 @@
 //! one surface reaches takes the continuum integral of `crate::boundary::continuum`
 //! instead of the dummies (`wall.correction.corners`), a node that only a plane reaches
 //! takes 1, and a node near a corner stores `K_m = Z_m / sum_k W(d_k)` over the corner's
-//! surfaces, smooth across the corner's bisector ([`NodeContext`]'s `corner_share`).
+//! surfaces, smooth across the corner's bisector (`NodeContext::corner_share`).
 
 use super::continuum::{ContinuumSums, CornerValues};
 use super::flat_wall::{FlatWallTable, FlatWallValues};
