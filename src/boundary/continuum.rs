@@ -31,7 +31,7 @@
 //! bisection, and each interval is integrated exactly.
 
 use super::flat_wall::FlatWallValues;
-use crate::geometry::{ImplicitField, Surfaces, Vector};
+use crate::geometry::{ImplicitField, Surfaces, Vector, MAX_SURFACES};
 use serde::{Deserialize, Serialize};
 
 /// Where a grid node's `C_m` comes from near a corner (`wall.correction.corners`).
@@ -89,7 +89,7 @@ impl<const D: usize> ContinuumSums<D> {
         }
     }
 
-    /// The correction ratios at `x` (signed distance `s > l / 2` from the wall along the
+    /// The correction ratios at `x` (signed distance `s >= l / 2` from the wall along the
     /// unit normal `n`): the sums over the cell-picture solid of `wall` over the sums
     /// behind a flat wall at distance `s`, moment by moment.
     pub fn ratios<F, G>(
@@ -141,12 +141,12 @@ impl<const D: usize> ContinuumSums<D> {
         }
         let mut near = Surfaces::new();
         wall.corner_surfaces(y, 1.5 * l, &mut near);
-        let need: Vec<(f64, Vector<D>)> = near
-            .as_slice()
-            .iter()
-            .map(|&(d, n)| ((l - d) / (0.5 * l), n))
-            .collect();
-        !matches!(shortest_step(&need), Some(u) if u.norm() <= 1.0 && clear(&u))
+        let mut need = [(0.0, Vector::<D>::zeros()); MAX_SURFACES];
+        for (slot, &(d, n)) in need.iter_mut().zip(near.as_slice()) {
+            *slot = ((l - d) / (0.5 * l), n);
+        }
+        let need = &need[..near.len()];
+        !matches!(shortest_step(need), Some(u) if u.norm() <= 1.0 && clear(&u))
     }
 
     /// The sums at `x` in the frame of `n` over the region where `solid` holds.
@@ -226,10 +226,17 @@ fn shortest_step<const D: usize>(need: &[(f64, Vector<D>)]) -> Option<Vector<D>>
     let k = need.len();
     let mut best: Option<Vector<D>> = None;
     for mask in 1u32..(1 << k) {
-        let act: Vec<usize> = (0..k).filter(|i| mask & (1 << i) != 0).collect();
-        let m = act.len();
-        let mut g = nalgebra::DMatrix::<f64>::zeros(m, m);
-        let mut a = nalgebra::DVector::<f64>::zeros(m);
+        let mut act = [0usize; MAX_SURFACES];
+        let mut m = 0;
+        for i in (0..k).filter(|i| mask & (1 << i) != 0) {
+            act[m] = i;
+            m += 1;
+        }
+        let act = &act[..m];
+        // The Gram system of the active set, padded to 3 x 3 with the identity (the
+        // padding's zeros leave the active block's elimination as it is).
+        let mut g = nalgebra::Matrix3::<f64>::identity();
+        let mut a = nalgebra::Vector3::<f64>::zeros();
         for (r, &i) in act.iter().enumerate() {
             a[r] = need[i].0;
             for (c, &j) in act.iter().enumerate() {
@@ -239,12 +246,13 @@ fn shortest_step<const D: usize>(need: &[(f64, Vector<D>)]) -> Option<Vector<D>>
         let Some(lambda) = g.lu().solve(&a) else {
             continue;
         };
+        let lambda = &lambda.as_slice()[..m];
         if lambda.iter().any(|&v| v < 0.0 || !v.is_finite()) {
             continue;
         }
         let u = act
             .iter()
-            .zip(lambda.iter())
+            .zip(lambda)
             .fold(Vector::<D>::zeros(), |u, (&i, &v)| u + need[i].1 * v);
         let feasible = need.iter().all(|(a, n)| u.dot(n) >= a - 1e-12);
         if feasible && best.is_none_or(|b| u.norm() < b.norm()) {
