@@ -42,6 +42,10 @@ pub struct Precomputed<const D: usize> {
 }
 
 /// Place dummies within `region` (the fluid domain's box) and compute `C_m` there.
+///
+/// Runs on a rayon worker, so the thousands of parallel loops of the relaxation's
+/// iterations start there in place instead of each handing itself from the calling thread
+/// to the pool and back (two thread wake-ups each, as in `Runner::run_steps`).
 pub fn precompute<const D: usize, F, G>(
     wall: &F,
     distance: G,
@@ -53,49 +57,51 @@ where
     F: ImplicitField<D>,
     G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
 {
-    let t0 = Instant::now();
-    let reach = settings.dummy.thickness + table.re();
-    let reach_region = region.inflated(reach);
-    let (dummies_raw, all, surface_count): (Vec<Vector<D>>, Vec<Vector<D>>, usize) =
-        match settings.arrangement {
-            Arrangement::PoissonRelaxed => {
-                let st = place_dummies_staged(wall, &reach_region, &settings.dummy);
-                let raw = st.surface_raw.iter().chain(&st.volume_raw).copied();
-                let relaxed = st.surface_relaxed.iter().chain(&st.volume_relaxed).copied();
-                let n = st.surface_relaxed.len();
-                (raw.collect(), relaxed.collect(), n)
-            }
-            a => {
-                let d = place_dummies(wall, &reach_region, &settings.dummy, a);
-                (Vec::new(), d.all().copied().collect(), d.surface.len())
-            }
-        };
-    let l = settings.dummy.spacing;
-    let calibration = calibration::<D>(table, settings);
-    let t1 = Instant::now();
-    let grid = CorrectionGrid::build(
-        wall,
-        distance,
-        table,
-        &all,
-        &region.inflated(settings.grid_spacing),
-        settings.grid_spacing,
-        settings.band,
-        &calibration,
-        settings.smoothing,
-        l,
-        settings.corners,
-    );
-    Precomputed {
-        grid,
-        dummy_count: all.len(),
-        dummy_seconds: (t1 - t0).as_secs_f64(),
-        grid_seconds: t1.elapsed().as_secs_f64(),
-        calibration,
-        dummies_raw,
-        dummies: all,
-        surface_count,
-    }
+    rayon::scope(|_| {
+        let t0 = Instant::now();
+        let reach = settings.dummy.thickness + table.re();
+        let reach_region = region.inflated(reach);
+        let (dummies_raw, all, surface_count): (Vec<Vector<D>>, Vec<Vector<D>>, usize) =
+            match settings.arrangement {
+                Arrangement::PoissonRelaxed => {
+                    let st = place_dummies_staged(wall, &reach_region, &settings.dummy);
+                    let raw = st.surface_raw.iter().chain(&st.volume_raw).copied();
+                    let relaxed = st.surface_relaxed.iter().chain(&st.volume_relaxed).copied();
+                    let n = st.surface_relaxed.len();
+                    (raw.collect(), relaxed.collect(), n)
+                }
+                a => {
+                    let d = place_dummies(wall, &reach_region, &settings.dummy, a);
+                    (Vec::new(), d.all().copied().collect(), d.surface.len())
+                }
+            };
+        let l = settings.dummy.spacing;
+        let calibration = calibration::<D>(table, settings);
+        let t1 = Instant::now();
+        let grid = CorrectionGrid::build(
+            wall,
+            &distance,
+            table,
+            &all,
+            &region.inflated(settings.grid_spacing),
+            settings.grid_spacing,
+            settings.band,
+            &calibration,
+            settings.smoothing,
+            l,
+            settings.corners,
+        );
+        Precomputed {
+            grid,
+            dummy_count: all.len(),
+            dummy_seconds: (t1 - t0).as_secs_f64(),
+            grid_seconds: t1.elapsed().as_secs_f64(),
+            calibration,
+            dummies_raw,
+            dummies: all,
+            surface_count,
+        }
+    })
 }
 
 /// The arrangement's flat-wall ratio `B(d)` that `C_m` is divided by (identity when

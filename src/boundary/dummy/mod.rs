@@ -44,6 +44,7 @@ mod measure;
 pub mod poisson_disk;
 pub mod relaxation;
 pub mod uniform_grid;
+mod verlet;
 
 use rayon::prelude::*;
 

@@ -27,11 +27,16 @@
 //!   are clamped to the region. If the corrected position is still outside the band the move
 //!   is rejected. Hence no sample is ever removed and every sample stays in the band
 //!   `{f < 0, d <= T}`.
+//!
+//! The neighbours of each sample come from Verlet lists (`verlet.rs`) reaching `h + l/2`,
+//! rebuilt when a sample has moved `l/4` since the last build, instead of a cell grid
+//! built and searched at every iteration.
 
 use rayon::prelude::*;
 
 use super::grid::PointGrid;
 use super::poisson_disk::in_band;
+use super::verlet::VerletList;
 use crate::geometry::{Aabb, ImplicitField, Vector};
 
 /// Iteration count and strength of the repulsion (see the module docs).
@@ -60,35 +65,50 @@ impl RelaxParams {
 const PROJECT_TOL: f64 = 1e-9;
 const PROJECT_ITER: usize = 40;
 
-#[allow(clippy::too_many_arguments)]
+/// The repulsion kernel's sum at `x` over the points `others[j]` within `h` for the
+/// candidates `j` (`keep(j)` false: skipped).
 fn repulsion<const D: usize>(
-    i: usize,
     x: &Vector<D>,
-    moving: &[Vector<D>],
-    moving_grid: &PointGrid<D>,
-    fixed: &[Vector<D>],
-    fixed_grid: Option<&PointGrid<D>>,
+    others: &[Vector<D>],
+    candidates: impl Iterator<Item = usize>,
     h: f64,
     mut keep: impl FnMut(usize) -> bool,
 ) -> Vector<D> {
     let tiny = 1e-12 * h;
     let mut acc = Vector::<D>::zeros();
-    moving_grid.for_each_within(moving, x, h, |j, d2| {
-        let r = d2.sqrt();
-        if j != i && r > tiny && keep(j) {
-            acc += (x - moving[j]) * ((1.0 - r / h).powi(2) / r);
-        }
-    });
-    if let Some(g) = fixed_grid {
-        g.for_each_within(fixed, x, h, |j, d2| {
-            let r = d2.sqrt();
-            if r > tiny {
-                acc += (x - fixed[j]) * ((1.0 - r / h).powi(2) / r);
+    for j in candidates {
+        let e = x - others[j];
+        let r2 = e.norm_squared();
+        if r2 < h * h {
+            let r = r2.sqrt();
+            if r > tiny && keep(j) {
+                acc += e * ((1.0 - r / h).powi(2) / r);
             }
-        });
+        }
     }
     acc
 }
+
+/// The ghosts' repulsion at `x` (every ghost within `h`).
+fn ghost_repulsion<const D: usize>(
+    x: &Vector<D>,
+    ghosts: &[Vector<D>],
+    grid: &PointGrid<D>,
+    h: f64,
+) -> Vector<D> {
+    let tiny = 1e-12 * h;
+    let mut acc = Vector::<D>::zeros();
+    grid.for_each_within(ghosts, x, h, |j, d2| {
+        let r = d2.sqrt();
+        if r > tiny {
+            acc += (x - ghosts[j]) * ((1.0 - r / h).powi(2) / r);
+        }
+    });
+    acc
+}
+
+/// The Verlet lists' margin, in units of the spacing (the lists reach `h + skin`).
+const SKIN: f64 = 0.5;
 
 /// Whether a surface neighbour at offset `e` with normal `nj` repels a sample with normal
 /// `ni`: not when it is on the other side of a thin wall, i.e. the normals are opposite
@@ -122,21 +142,22 @@ pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
     let cap = params.cap * spacing;
     let tol = PROJECT_TOL * spacing;
     let mut pts = points.to_vec();
+    let mut lists = VerletList::new(h, SKIN * spacing);
     for _ in 0..params.iterations {
-        let grid = PointGrid::from_points(h, &pts);
+        lists.update(&pts, None);
         let normals: Vec<Vector<D>> = pts.par_iter().map(|p| wall.distance_normal(p).1).collect();
-        let mut repellers = Vec::new();
-        pts.iter()
-            .for_each(|x| ghosts(wall, region, None, x, h, &mut repellers));
+        let repellers = all_ghosts(wall, region, None, &pts, h);
         let ghost_grid = PointGrid::from_points(h, &repellers);
         pts = (0..pts.len())
             .into_par_iter()
             .map(|i| {
                 let x = pts[i];
                 let n = normals[i];
-                let mut dx = repulsion(i, &x, &pts, &grid, &repellers, Some(&ghost_grid), h, |j| {
+                let near = lists.of(i).iter().map(|&j| j as usize);
+                let mut dx = (repulsion(&x, &pts, near, h, |j| {
                     same_side(&n, &normals[j], &(pts[j] - x))
-                }) * (params.strength * spacing);
+                }) + ghost_repulsion(&x, &repellers, &ghost_grid, h))
+                    * (params.strength * spacing);
                 dx -= n * n.dot(&dx);
                 let dx = capped(dx, cap);
                 match wall.project(&(x + dx), tol, PROJECT_ITER) {
@@ -179,6 +200,24 @@ fn ghosts<const D: usize, F: ImplicitField<D>>(
             out.push(x - n * (2.0 * (t - dist)));
         }
     }
+}
+
+/// The ghosts of all of `pts`, in order (in parallel: the band's ghosts cost a wall
+/// distance per sample).
+fn all_ghosts<const D: usize, F: ImplicitField<D>>(
+    wall: &F,
+    region: &Aabb<D>,
+    thickness: Option<f64>,
+    pts: &[Vector<D>],
+    h: f64,
+) -> Vec<Vector<D>> {
+    pts.par_iter()
+        .flat_map_iter(|x| {
+            let mut out = Vec::new();
+            ghosts(wall, region, thickness, x, h, &mut out);
+            out
+        })
+        .collect()
 }
 
 /// Pulls `x` back into the band, or `None` if that fails (see the module docs).
@@ -225,20 +264,24 @@ pub fn relax_volume<const D: usize, F: ImplicitField<D>>(
     let h = params.support * spacing;
     let cap = params.cap * spacing;
     let mut pts = points.to_vec();
+    let mut lists = VerletList::new(h, SKIN * spacing);
+    let mut fixed_lists = VerletList::new(h, SKIN * spacing);
     for _ in 0..params.iterations {
-        let grid = PointGrid::from_points(h, &pts);
-        // Fixed repellers: the surface samples plus this iteration's ghosts.
-        let mut repellers = fixed.to_vec();
-        pts.iter()
-            .for_each(|x| ghosts(wall, region, Some(thickness), x, h, &mut repellers));
-        let fixed_grid = PointGrid::from_points(h, &repellers);
+        lists.update(&pts, None);
+        fixed_lists.update(&pts, Some(fixed));
+        // Further repellers: this iteration's ghosts.
+        let repellers = all_ghosts(wall, region, Some(thickness), &pts, h);
+        let ghost_grid = PointGrid::from_points(h, &repellers);
         pts = (0..pts.len())
             .into_par_iter()
             .map(|i| {
                 let x = pts[i];
-                let dx = repulsion(i, &x, &pts, &grid, &repellers, Some(&fixed_grid), h, |_| {
-                    true
-                }) * (params.strength * spacing);
+                let near = lists.of(i).iter().map(|&j| j as usize);
+                let near_fixed = fixed_lists.of(i).iter().map(|&j| j as usize);
+                let dx = (repulsion(&x, &pts, near, h, |_| true)
+                    + repulsion(&x, fixed, near_fixed, h, |_| true)
+                    + ghost_repulsion(&x, &repellers, &ghost_grid, h))
+                    * (params.strength * spacing);
                 let dx = capped(dx, cap);
                 constrain(wall, region, thickness, x + dx).unwrap_or(x)
             })
