@@ -22,12 +22,14 @@
 //!
 //! Default: CG + Jacobi, tolerance 1e-8 (relative), 2000 iterations.
 
+mod amg;
 mod csr;
 mod faer_backend;
 mod ic0;
 #[doc(hidden)]
 pub mod testgen;
 
+pub use amg::{Amg, AmgParams};
 pub use csr::CsrMatrix;
 pub use faer_backend::{faer_cg, FaerCgResult};
 pub use ic0::Ic0;
@@ -47,6 +49,10 @@ pub enum Preconditioner {
     /// factorisation costs ~10 (2D) to ~35 (3D) SpMVs and its triangular solves are
     /// sequential, so it only wins on ill-conditioned 2D systems from a cold start.
     Ic0,
+    /// Aggregation algebraic multigrid (see [`Amg`]): one symmetric V-cycle of
+    /// Gauss-Seidel-smoothed pairwise aggregation per iteration, the hierarchy rebuilt
+    /// every solve.
+    Amg,
     /// Plain CG.
     None,
 }
@@ -139,12 +145,23 @@ pub struct PpeSolver {
     inv_diag: Vec<f64>,
     col32: Vec<u32>,
     ic0: Ic0,
+    amg: Amg,
     cholesky: faer_backend::CholeskyCache,
 }
 
 impl PpeSolver {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// The AMG preconditioner (its hierarchy from the last [`Preconditioner::Amg`] solve).
+    pub fn amg(&self) -> &Amg {
+        &self.amg
+    }
+
+    /// The AMG preconditioner, e.g. to change its [`AmgParams`].
+    pub fn amg_mut(&mut self) -> &mut Amg {
+        &mut self.amg
     }
 
     /// Solves `A x = b`; `x` is the warm start on input and the solution on output.
@@ -253,6 +270,9 @@ impl PpeSolver {
         if pre == Preconditioner::Ic0 && !self.ic0.factor(a) {
             return Err(SolveError::NotPositiveDefinite);
         }
+        if pre == Preconditioner::Amg && !self.amg.setup(a) {
+            return Err(SolveError::NotPositiveDefinite);
+        }
         let Self {
             r,
             z,
@@ -260,11 +280,12 @@ impl PpeSolver {
             q,
             inv_diag,
             ic0,
+            amg,
             ..
         } = self;
 
         // z = M^{-1} r, returns r . z
-        let precondition = |r: &[f64], z: &mut [f64]| -> f64 {
+        let mut precondition = |r: &[f64], z: &mut [f64]| -> f64 {
             match pre {
                 Preconditioner::Jacobi => {
                     for ((zi, &ri), &di) in z.iter_mut().zip(r).zip(inv_diag.iter()) {
@@ -274,6 +295,10 @@ impl PpeSolver {
                 }
                 Preconditioner::Ic0 => {
                     ic0.apply(r, z);
+                    dot(r, z, parallel)
+                }
+                Preconditioner::Amg => {
+                    amg.apply(r, z);
                     dot(r, z, parallel)
                 }
                 Preconditioner::None => {
@@ -332,10 +357,7 @@ impl PpeSolver {
                 let rz_new = match pre {
                     Preconditioner::Jacobi => rz_jac,
                     Preconditioner::None => rr,
-                    Preconditioner::Ic0 => {
-                        ic0.apply(r, z);
-                        dot(r, z, parallel)
-                    }
+                    Preconditioner::Ic0 | Preconditioner::Amg => precondition(r, z),
                 };
                 let beta = rz_new / rz;
                 rz = rz_new;

@@ -1,10 +1,11 @@
 use super::testgen::{mps_lattice, mps_lattice_n};
 use super::*;
 
-const ALL_PRE: [Preconditioner; 3] = [
+const ALL_PRE: [Preconditioner; 4] = [
     Preconditioner::Jacobi,
     Preconditioner::Ic0,
     Preconditioner::None,
+    Preconditioner::Amg,
 ];
 
 fn cg(pre: Preconditioner, tol: f64) -> SolverParams {
@@ -157,6 +158,7 @@ fn zero_rhs_gives_zero_solution() {
         cg(Preconditioner::Jacobi, 1e-8),
         cg(Preconditioner::Ic0, 1e-8),
         cg(Preconditioner::None, 1e-8),
+        cg(Preconditioner::Amg, 1e-8),
         chol(),
     ] {
         let mut x = vec![1.5; s.a.n];
@@ -314,6 +316,7 @@ fn parallel_result_is_bitwise_identical() {
         cg(Preconditioner::Jacobi, 1e-9),
         cg(Preconditioner::Ic0, 1e-9),
         cg(Preconditioner::None, 1e-9),
+        cg(Preconditioner::Amg, 1e-9),
     ] {
         let mut xs = vec![0.0; s.a.n];
         let is = solver
@@ -422,6 +425,194 @@ fn spmv_kernels_bit_identical() {
                 .iter()
                 .zip(&q64)
                 .all(|(u, v)| u.to_bits() == v.to_bits()));
+        }
+    }
+}
+
+#[test]
+fn amg_matches_jacobi_solution() {
+    for (dim, n) in [(2, 6000), (3, 5000)] {
+        for alpha in [1e-4, 1e-2] {
+            let s = mps_lattice_n(dim, n, alpha, 21);
+            let mut solver = PpeSolver::new();
+            let mut xj = vec![0.0; s.a.n];
+            let ij = solver
+                .solve(&s.a, &s.b, &mut xj, &cg(Preconditioner::Jacobi, 1e-11))
+                .unwrap();
+            let mut xa = vec![0.0; s.a.n];
+            let ia = solver
+                .solve(&s.a, &s.b, &mut xa, &cg(Preconditioner::Amg, 1e-11))
+                .unwrap();
+            assert!(
+                solver.amg().levels() >= 3,
+                "{:?}",
+                solver.amg().level_sizes()
+            );
+            assert!(ia.residual <= 1e-11 && rel_residual(&s.a, &s.b, &xa) <= 1.0001e-11);
+            let d = max_diff(&xj, &xa) / max_abs(&xj);
+            assert!(d <= 1e-7, "{dim}D alpha {alpha}: {d:e} ({ij:?}, {ia:?})");
+            assert!(
+                3 * ia.iterations < ij.iterations,
+                "{dim}D alpha {alpha}: {ia:?} vs {ij:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn amg_iterations_grow_little_with_size() {
+    let mut its = Vec::new();
+    for n in [2_500, 10_000, 40_000] {
+        let s = mps_lattice_n(2, n, 1e-3, 22);
+        let mut solver = PpeSolver::new();
+        let mut it = [0; 2];
+        for (k, pre) in [Preconditioner::Jacobi, Preconditioner::Amg]
+            .into_iter()
+            .enumerate()
+        {
+            let mut x = vec![0.0; s.a.n];
+            it[k] = solver
+                .solve(&s.a, &s.b, &mut x, &cg(pre, 1e-8))
+                .unwrap()
+                .iterations;
+        }
+        its.push((s.a.n, it, solver.amg().level_sizes()));
+    }
+    let (j_last, a_last) = (its[2].1[0], its[2].1[1]);
+    let a_first = its[0].1[1];
+    // a broken hierarchy behaves like (at best) a smoother: iterations ~ sqrt(condition)
+    assert!(4 * a_last <= j_last, "{its:?}");
+    // 16x the unknowns: Jacobi ~4x the iterations; AMG at most ~2x
+    assert!(a_last <= 2 * a_first + 4, "{its:?}");
+}
+
+#[test]
+fn amg_small_and_diagonal_systems() {
+    let mut solver = PpeSolver::new();
+    let params = cg(Preconditioner::Amg, 1e-12);
+    // n = 1
+    let mut a = CsrMatrix::new(1);
+    a.push_row([(0, 4.0)].into_iter());
+    let mut x = vec![0.0];
+    let info = solver.solve(&a, &[2.0], &mut x, &params).unwrap();
+    assert_eq!(info.iterations, 1);
+    assert!((x[0] - 0.5).abs() < 1e-15);
+    // n = 2
+    let mut a = CsrMatrix::new(2);
+    a.push_row([(0, 2.0), (1, -1.0)].into_iter());
+    a.push_row([(1, 2.0), (0, -1.0)].into_iter());
+    let mut x = vec![0.0; 2];
+    let info = solver.solve(&a, &[1.0, 1.0], &mut x, &params).unwrap();
+    assert_eq!(info.iterations, 1);
+    assert!((x[0] - 1.0).abs() < 1e-14 && (x[1] - 1.0).abs() < 1e-14);
+    // no off-diagonals, above the coarse size: Gauss-Seidel alone is exact
+    for n in [150, 5000] {
+        let mut a = CsrMatrix::new(n);
+        for i in 0..n {
+            a.push_row([(i, 1.0 + i as f64)].into_iter());
+        }
+        let b: Vec<f64> = (0..n).map(|i| (i as f64).cos()).collect();
+        let mut x = vec![0.0; n];
+        let info = solver.solve(&a, &b, &mut x, &params).unwrap();
+        assert_eq!(info.iterations, 1, "n = {n}");
+        for i in 0..n {
+            assert!((x[i] * (1.0 + i as f64) - b[i]).abs() < 1e-13);
+        }
+    }
+}
+
+#[test]
+fn amg_preconditioner_is_symmetric_positive_definite() {
+    for dim in [2, 3] {
+        let s = mps_lattice_n(dim, 3000, 1e-3, 23);
+        let mut amg = Amg::new();
+        assert!(amg.setup(&s.a));
+        assert!(amg.levels() >= 3);
+        let n = s.a.n;
+        let u: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
+        let v: Vec<f64> = (0..n).map(|i| (i as f64 * 1.3).cos() + 0.2).collect();
+        let (mut bu, mut bv) = (vec![0.0; n], vec![0.0; n]);
+        amg.apply(&u, &mut bu);
+        amg.apply(&v, &mut bv);
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
+        let (vbu, ubv) = (dot(&v, &bu), dot(&u, &bv));
+        assert!(
+            (vbu - ubv).abs() <= 1e-10 * (vbu.abs() + ubv.abs()),
+            "{vbu} {ubv}"
+        );
+        assert!(dot(&u, &bu) > 0.0 && dot(&v, &bv) > 0.0);
+    }
+}
+
+/// Tuning aid: `cargo test --release --no-default-features --lib amg_tuning -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn amg_tuning() {
+    use std::time::Instant;
+    let variants: Vec<(&str, AmgParams)> = vec![
+        ("V p2", AmgParams::default()),
+        (
+            "W p2",
+            AmgParams {
+                cycle: 2,
+                ..Default::default()
+            },
+        ),
+        (
+            "V p3",
+            AmgParams {
+                passes: 3,
+                ..Default::default()
+            },
+        ),
+        (
+            "W p3",
+            AmgParams {
+                passes: 3,
+                cycle: 2,
+                ..Default::default()
+            },
+        ),
+    ];
+    for (dim, n) in [(2, 10_000), (2, 40_000), (3, 20_000)] {
+        for alpha in [1e-4, 1e-2] {
+            let s = mps_lattice_n(dim, n, alpha, 42);
+            let mut solver = PpeSolver::new();
+            let run = |solver: &mut PpeSolver, pre| {
+                let mut x = vec![0.0; s.a.n];
+                let it = solver
+                    .solve(&s.a, &s.b, &mut x, &cg(pre, 1e-8))
+                    .unwrap()
+                    .iterations;
+                let mut ts: Vec<f64> = (0..5)
+                    .map(|_| {
+                        let mut x = vec![0.0; s.a.n];
+                        let t = Instant::now();
+                        solver.solve(&s.a, &s.b, &mut x, &cg(pre, 1e-8)).unwrap();
+                        t.elapsed().as_secs_f64() * 1e3
+                    })
+                    .collect();
+                ts.sort_by(f64::total_cmp);
+                (it, ts[2])
+            };
+            let (ij, tj) = run(&mut solver, Preconditioner::Jacobi);
+            eprintln!(
+                "{dim}D n={} alpha={alpha:e}: jacobi {ij} it {tj:.2} ms",
+                s.a.n
+            );
+            for (name, p) in &variants {
+                solver.amg_mut().params = *p;
+                let (ia, ta) = run(&mut solver, Preconditioner::Amg);
+                let mut amg = Amg::with_params(*p);
+                let t = Instant::now();
+                amg.setup(&s.a);
+                let tsetup = t.elapsed().as_secs_f64() * 1e3;
+                eprintln!(
+                    "   {name}: {ia} it {ta:.2} ms (setup {tsetup:.2} ms, levels {:?}, op cx {:.2})",
+                    amg.level_sizes(),
+                    amg.operator_complexity()
+                );
+            }
         }
     }
 }

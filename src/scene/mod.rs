@@ -369,6 +369,7 @@ impl Scene {
             preconditioner: match c.numerics.ppe.preconditioner {
                 PreconditionerName::Jacobi => Preconditioner::Jacobi,
                 PreconditionerName::Ic0 => Preconditioner::Ic0,
+                PreconditionerName::Amg => Preconditioner::Amg,
                 PreconditionerName::None => Preconditioner::None,
             },
             tolerance: c.numerics.ppe.tolerance,

@@ -228,7 +228,7 @@ pub struct PpeSection {
     /// `cg` (preconditioned conjugate gradient) or `cholesky` (sparse direct, faer).
     #[serde(default = "default_method")]
     pub method: MethodName,
-    /// `jacobi`, `ic0` or `none`.
+    /// `jacobi`, `ic0`, `amg` (aggregation algebraic multigrid) or `none`.
     #[serde(default = "default_precond")]
     pub preconditioner: PreconditionerName,
     /// Relative residual `||b - Ax|| / ||b||`.
@@ -273,6 +273,7 @@ pub enum MethodName {
 pub enum PreconditionerName {
     Jacobi,
     Ic0,
+    Amg,
     None,
 }
 fn default_tol() -> f64 {
