@@ -1,33 +1,40 @@
 //! Aggregation-based algebraic multigrid (AMG) preconditioner for the PPE.
 //!
-//! The hierarchy is built from the matrix alone, every solve (the MPS pattern changes
-//! every step), so the setup is kept to a few passes over the entries:
+//! Unsmoothed ("plain") aggregation AMG in the spirit of Notay's aggregation AMG
+//! (Y. Notay, "An aggregation-based algebraic multigrid method", ETNA 37, 2010; A. Napov
+//! and Y. Notay, SIAM J. Sci. Comput. 34, 2012), with the aggregates of Vanek, Mandel and
+//! Brezina's greedy scheme (Computing 56, 1996) but no prolongation smoothing. The
+//! hierarchy is built from the matrix alone, every solve (the MPS pattern changes every
+//! step), so the setup is kept to a few passes over the entries:
 //!
-//! * **Aggregation**: pairwise matching applied twice per level (aggregates of up to 4
-//!   nodes), after Notay's aggregation AMG (Y. Notay, "An aggregation-based algebraic
-//!   multigrid method", ETNA 37, 2010; A. Napov and Y. Notay, SIAM J. Sci. Comput. 34,
-//!   2012). Each not yet matched node `i` (in index order) is paired with the not yet
-//!   matched neighbour `j` of the strongest negative coupling among the strong ones,
-//!   `-a_ij >= theta max_k (-a_ik)`; nodes without such a neighbour stay single. Rows
-//!   that are strongly diagonally dominant (`a_ii >= dd sum_j |a_ij|`, e.g. next to the
-//!   free surface when the compressibility term is large) are left out of the coarse
-//!   grid, as in Notay's method: the smoother handles them.
-//! * **Prolongation**: piecewise constant (unsmoothed aggregation), so the Galerkin
-//!   coarse matrix `P^T A P` is simply `A_c[I][J] = sum_{i in I, j in J} a_ij`, one pass
-//!   over the fine entries.
-//! * **Levels** until at most [`AmgParams::max_coarse`] unknowns, then a dense Cholesky
-//!   factor on the coarsest level.
+//! * **Aggregation** (default, [`AmgParams::passes`] = 0): one greedy pass in index
+//!   order; each node not yet aggregated forms an aggregate with its up to
+//!   [`AmgParams::agg_size`]` - 1` (default 3) strongest not yet aggregated neighbours
+//!   among the strong ones, `-a_ij >= theta max_k (-a_ik)`. On the fine level it runs in
+//!   the same pass as the copy of the matrix. Alternatively ([`AmgParams::passes`] >= 1)
+//!   Notay's pairwise matching applied `passes` times (each node paired with its
+//!   strongest free strong neighbour, the coarse matrix formed in between): the same
+//!   iteration counts for 2 passes, but about twice the setup. Rows that are strongly
+//!   diagonally dominant (`a_ii >= dd sum_j |a_ij|`, e.g. next to the free surface when
+//!   the compressibility term is large) are left out of the coarse grid, as in Notay's
+//!   method: the smoother handles them.
+//! * **Prolongation**: piecewise constant, so the Galerkin coarse matrix `P^T A P` is
+//!   simply `A_c[I][J] = sum_{i in I, j in J} a_ij`, one pass over the fine entries.
+//! * **Levels** until at most [`AmgParams::max_coarse`] (50) unknowns, then a dense
+//!   Cholesky factor on the coarsest level.
 //! * **Cycle**: one forward Gauss-Seidel sweep before and one backward sweep after the
-//!   coarse correction (a symmetric V-cycle, so the preconditioner is symmetric positive
-//!   definite and plain CG applies), optionally a W-cycle ([`AmgParams::cycle`] = 2). The
-//!   first forward sweep starts from zero, so it only reads the strictly lower part of a
-//!   row, and the residual after it, `r = -U x`, is accumulated in the same pass by
-//!   symmetry (`r_k -= a_ik x_i` for `k < i`): the pre-smoothing plus residual cost half
-//!   a matrix-vector product, the backward sweep one.
+//!   coarse correction, so the preconditioner is symmetric positive definite and plain
+//!   CG applies; a W-cycle by default ([`AmgParams::cycle`] = 2: the coarse problem is
+//!   solved by two cycles, `x = B b; x += B (b - A x)`, still symmetric), which costs
+//!   little with a coarsening ratio of ~4 and needs ~30 % fewer iterations than the
+//!   V-cycle. The first forward sweep starts from zero, so it reads only the strictly
+//!   lower part of a row, and the residual after it, `r = -U x`, is accumulated in the
+//!   same pass by symmetry (`r_k -= a_ik x_i` for `k < i`): pre-smoothing plus residual
+//!   cost half a matrix-vector product, the backward sweep one.
 //!
 //! The matrix is assumed symmetric (as the PCG does). Setup and cycle run sequentially,
 //! with sums in a fixed order, so the preconditioner (and the PCG result) is bit-identical
-//! for any number of rayon threads.
+//! for any number of rayon threads; the PCG's own kernels stay parallel.
 
 use super::csr::CsrMatrix;
 
@@ -43,8 +50,12 @@ pub struct AmgParams {
     pub theta: f64,
     /// Rows with `a_ii >= dd sum_j |a_ij|` are not aggregated.
     pub dd: f64,
-    /// Pairwise matching passes per level (2: aggregates of up to 4).
+    /// Pairwise matching passes per level (2: aggregates of up to 4); 0: one greedy pass
+    /// instead, see [`AmgParams::agg_size`].
     pub passes: usize,
+    /// With `passes == 0`: aggregates of a node and its `agg_size - 1` strongest not yet
+    /// aggregated strong neighbours, in one pass.
+    pub agg_size: usize,
     /// Coarsen until at most this many unknowns (dense Cholesky there).
     pub max_coarse: usize,
     /// 1: V-cycle, 2: W-cycle.
@@ -58,9 +69,10 @@ impl Default for AmgParams {
         Self {
             theta: 0.25,
             dd: 5.0,
-            passes: 2,
-            max_coarse: 200,
-            cycle: 1,
+            passes: 0,
+            agg_size: 4,
+            max_coarse: 50,
+            cycle: 2,
             sweeps: 1,
         }
     }
@@ -92,37 +104,94 @@ impl LevelMat {
         self.inv_diag.clear();
     }
 
-    /// Copies `a`; `false` if a diagonal entry is missing or not positive.
+    /// Copies `a`; `false` if a row has no (or more than one) diagonal entry, a
+    /// non-positive one, or a column out of range.
+    #[cfg(test)]
     fn copy_from(&mut self, a: &CsrMatrix) -> bool {
+        self.copy_and_aggregate(a, None).is_some()
+    }
+
+    /// [`LevelMat::copy_from`], and with `greedy = Some((theta, dd, size, agg))` the
+    /// [`greedy`] aggregation of `a` in the same pass (each row right after its copy);
+    /// returns the number of aggregates (0 without `greedy`).
+    fn copy_and_aggregate(
+        &mut self,
+        a: &CsrMatrix,
+        mut greedy: Option<(f64, f64, usize, &mut Vec<u32>)>,
+    ) -> Option<usize> {
         let n = a.n;
-        self.clear(n);
+        let mut nc = 0u32;
+        if let Some((_, _, _, agg)) = greedy.as_mut() {
+            agg.clear();
+            agg.resize(n, UNSET);
+        }
+        let off = a.nnz().checked_sub(n)?;
+        self.n = n;
+        // one extra slot at the end: where the diagonal entries are written (and dropped)
+        let sink = off;
+        self.col.clear();
+        self.col.resize(off + 1, 0);
+        self.val.clear();
+        self.val.resize(off + 1, 0.0);
+        for v in [&mut self.ptr, &mut self.mid] {
+            v.clear();
+            v.resize(n + 1, 0);
+        }
+        self.mid.truncate(n);
+        self.diag.clear();
+        self.diag.resize(n, 0.0);
+        self.inv_diag.clear();
+        self.inv_diag.resize(n, 0.0);
+        let (col, val) = (&mut self.col, &mut self.val);
+        let mut start = 0usize;
+        let mut valid = true;
         for i in 0..n {
             let (s, e) = (a.row_ptr[i], a.row_ptr[i + 1]);
+            if e <= s {
+                return None;
+            }
+            // count the lower entries, then write lower and upper parts in order, without
+            // branches (the diagonal goes to the sink slot)
             let (cs, vs) = (&a.col[s..e], &a.val[s..e]);
-            let mut d = f64::NAN;
+            let nlow: usize = cs.iter().map(|&c| (c < i) as usize).sum();
+            let end = (start + (e - s) - 1).min(off);
+            let (mut lo, mut hi) = (start, start + nlow);
+            let (mut d, mut nd) = (0.0, 0usize);
             for (&c, &v) in cs.iter().zip(vs) {
-                if c < i {
-                    self.col.push(c as u32);
-                    self.val.push(v);
-                } else if c == i {
-                    d = v;
+                let low = c < i;
+                let isd = c == i;
+                valid &= c < n;
+                let pos = if isd {
+                    sink
+                } else if low {
+                    lo
+                } else {
+                    hi
                 }
+                .min(sink);
+                col[pos] = c as u32;
+                val[pos] = v;
+                lo += low as usize;
+                hi += (!low & !isd) as usize;
+                d = if isd { v } else { d };
+                nd += isd as usize;
             }
-            self.mid.push(self.col.len());
-            for (&c, &v) in cs.iter().zip(vs) {
-                if c > i {
-                    self.col.push(c as u32);
-                    self.val.push(v);
-                }
+            if nd != 1 || !(d > 0.0 && d.is_finite()) {
+                return None;
             }
-            self.ptr.push(self.col.len());
-            if !(d > 0.0 && d.is_finite()) {
-                return false;
+            self.mid[i] = lo;
+            self.ptr[i + 1] = end;
+            self.diag[i] = d;
+            self.inv_diag[i] = 1.0 / d;
+            if let Some((theta, dd, size, agg)) = greedy.as_mut().filter(|_| valid) {
+                let (cs, vs) = (&col[start..end], &val[start..end]);
+                greedy_row(i, cs, vs, d, *theta, *dd, *size, agg, &mut nc);
             }
-            self.diag.push(d);
-            self.inv_diag.push(1.0 / d);
+            start = end;
         }
-        true
+        col.truncate(off);
+        val.truncate(off);
+        valid.then_some(nc as usize)
     }
 
     fn nnz(&self) -> usize {
@@ -131,6 +200,7 @@ impl LevelMat {
 
     /// `x = ` one forward Gauss-Seidel sweep from `x = 0`, and `r = b - A x`.
     fn forward_from_zero(&self, b: &[f64], x: &mut [f64], r: &mut [f64]) {
+        assert!(x.len() == self.n && b.len() == self.n && r.len() == self.n);
         r.fill(0.0);
         for i in 0..self.n {
             let (s, m) = (self.ptr[i], self.mid[i]);
@@ -146,22 +216,27 @@ impl LevelMat {
 
     /// One forward Gauss-Seidel sweep on `x`.
     fn forward(&self, b: &[f64], x: &mut [f64]) {
+        assert!(x.len() == self.n && b.len() == self.n);
         for i in 0..self.n {
             let (s, e) = (self.ptr[i], self.ptr[i + 1]);
             x[i] = (b[i] - sparse_dot(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
         }
     }
 
-    /// One backward Gauss-Seidel sweep on `x`.
+    /// One backward Gauss-Seidel sweep on `x`. Each row is read from its end, so the
+    /// whole sweep streams through memory downwards (rows downwards but entries upwards
+    /// defeated the hardware prefetcher: 5x slower).
     fn backward(&self, b: &[f64], x: &mut [f64]) {
+        assert!(x.len() == self.n && b.len() == self.n);
         for i in (0..self.n).rev() {
             let (s, e) = (self.ptr[i], self.ptr[i + 1]);
-            x[i] = (b[i] - sparse_dot(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
+            x[i] = (b[i] - sparse_dot_rev(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
         }
     }
 
     /// `r = b - A x`.
     fn residual(&self, b: &[f64], x: &[f64], r: &mut [f64]) {
+        assert!(x.len() == self.n && b.len() == self.n && r.len() == self.n);
         for i in 0..self.n {
             let (s, e) = (self.ptr[i], self.ptr[i + 1]);
             r[i] = b[i] - self.diag[i] * x[i] - sparse_dot(&self.col[s..e], &self.val[s..e], x);
@@ -170,19 +245,51 @@ impl LevelMat {
 }
 
 /// `sum_k vals[k] x[cols[k]]`, 4 accumulators in a fixed order.
+///
+/// Every level's columns are below its dimension (checked in [`LevelMat::copy_from`],
+/// by construction in [`galerkin`]), and the sweeps assert `x.len() == n`, so the
+/// gathers skip the bounds checks.
 #[inline(always)]
 fn sparse_dot(cols: &[u32], vals: &[f64], x: &[f64]) -> f64 {
     let mut acc = [0.0f64; 4];
     let mut cc = cols.chunks_exact(4);
     let mut vc = vals.chunks_exact(4);
+    let g = |c: u32| -> f64 {
+        debug_assert!((c as usize) < x.len());
+        // SAFETY: see above: `c < n == x.len()`.
+        unsafe { *x.get_unchecked(c as usize) }
+    };
     for (c, v) in (&mut cc).zip(&mut vc) {
-        acc[0] += v[0] * x[c[0] as usize];
-        acc[1] += v[1] * x[c[1] as usize];
-        acc[2] += v[2] * x[c[2] as usize];
-        acc[3] += v[3] * x[c[3] as usize];
+        acc[0] += v[0] * g(c[0]);
+        acc[1] += v[1] * g(c[1]);
+        acc[2] += v[2] * g(c[2]);
+        acc[3] += v[3] * g(c[3]);
     }
     for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
-        acc[0] += v * x[c as usize];
+        acc[0] += v * g(c);
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// [`sparse_dot`] reading the entries from the last one down.
+#[inline(always)]
+fn sparse_dot_rev(cols: &[u32], vals: &[f64], x: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let mut cc = cols.rchunks_exact(4);
+    let mut vc = vals.rchunks_exact(4);
+    let g = |c: u32| -> f64 {
+        debug_assert!((c as usize) < x.len());
+        // SAFETY: as in `sparse_dot`.
+        unsafe { *x.get_unchecked(c as usize) }
+    };
+    for (c, v) in (&mut cc).zip(&mut vc) {
+        acc[3] += v[3] * g(c[3]);
+        acc[2] += v[2] * g(c[2]);
+        acc[1] += v[1] * g(c[1]);
+        acc[0] += v[0] * g(c[0]);
+    }
+    for (&c, &v) in cc.remainder().iter().zip(vc.remainder()).rev() {
+        acc[0] += v * g(c);
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
@@ -208,12 +315,31 @@ fn pair(m: &LevelMat, theta: f64, dd: f64, agg: &mut Vec<u32>) -> usize {
         let (cs, vs) = (&m.col[s..e], &m.val[s..e]);
         let maxneg = vs.iter().fold(0.0f64, |a, &v| a.max(-v));
         let mut best = NONE;
-        let mut best_v = theta * maxneg;
         if maxneg > 0.0 {
-            for (&c, &v) in cs.iter().zip(vs) {
-                if -v >= best_v && (best == NONE || -v > best_v) && agg[c as usize] == UNSET {
-                    best = c;
-                    best_v = -v;
+            // the first strongest (in row order) not yet matched neighbour with
+            // -a_ij >= theta max: a max over independent lanes, then a search
+            let key = |c: u32, v: f64| {
+                if agg[c as usize] == UNSET {
+                    -v
+                } else {
+                    f64::NEG_INFINITY
+                }
+            };
+            let mut mx = [f64::NEG_INFINITY; 4];
+            let mut cc = cs.chunks_exact(4);
+            let mut vc = vs.chunks_exact(4);
+            for (c, v) in (&mut cc).zip(&mut vc) {
+                for k in 0..4 {
+                    mx[k] = mx[k].max(key(c[k], v[k]));
+                }
+            }
+            for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
+                mx[0] = mx[0].max(key(c, v));
+            }
+            let m = mx[0].max(mx[1]).max(mx[2].max(mx[3]));
+            if m >= theta * maxneg {
+                if let Some(k) = cs.iter().zip(vs).position(|(&c, &v)| key(c, v) == m) {
+                    best = cs[k];
                 }
             }
         }
@@ -226,14 +352,95 @@ fn pair(m: &LevelMat, theta: f64, dd: f64, agg: &mut Vec<u32>) -> usize {
     nc as usize
 }
 
+/// Greedy aggregation in one pass: each not yet aggregated node `i` (in index order) that
+/// is not strongly diagonally dominant forms an aggregate with its up to `size - 1`
+/// strongest not yet aggregated neighbours with `-a_ij >= theta max_k (-a_ik)` (the first
+/// in row order on ties). Returns the number of aggregates.
+fn greedy(m: &LevelMat, theta: f64, dd: f64, size: usize, agg: &mut Vec<u32>) -> usize {
+    agg.clear();
+    agg.resize(m.n, UNSET);
+    let mut nc = 0u32;
+    for i in 0..m.n {
+        let (s, e) = (m.ptr[i], m.ptr[i + 1]);
+        greedy_row(
+            i,
+            &m.col[s..e],
+            &m.val[s..e],
+            m.diag[i],
+            theta,
+            dd,
+            size,
+            agg,
+            &mut nc,
+        );
+    }
+    nc as usize
+}
+
+/// The step of [`greedy`] for row `i` (off-diagonal entries `cs`, `vs`, diagonal `d`).
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn greedy_row(
+    i: usize,
+    cs: &[u32],
+    vs: &[f64],
+    d: f64,
+    theta: f64,
+    dd: f64,
+    size: usize,
+    agg: &mut [u32],
+    nc: &mut u32,
+) {
+    const K: usize = 7;
+    if agg[i] != UNSET {
+        return;
+    }
+    let k = size.clamp(1, K + 1) - 1;
+    let (mut off, mut maxneg) = (0.0f64, 0.0f64);
+    for &v in vs {
+        off += v.abs();
+        maxneg = maxneg.max(-v);
+    }
+    if d >= dd * off {
+        agg[i] = NONE;
+        return;
+    }
+    // top-k strongest free neighbours, by insertion
+    let mut top_c = [NONE; K];
+    let mut top_v = [f64::NEG_INFINITY; K];
+    let thr = theta * maxneg;
+    if maxneg > 0.0 && k > 0 {
+        for (&c, &v) in cs.iter().zip(vs) {
+            let w = -v;
+            if w >= thr && w > top_v[k - 1] && agg[c as usize] == UNSET {
+                let mut p = k - 1;
+                while p > 0 && w > top_v[p - 1] {
+                    top_v[p] = top_v[p - 1];
+                    top_c[p] = top_c[p - 1];
+                    p -= 1;
+                }
+                top_v[p] = w;
+                top_c[p] = c;
+            }
+        }
+    }
+    agg[i] = *nc;
+    for &c in &top_c[..k] {
+        if c != NONE {
+            agg[c as usize] = *nc;
+        }
+    }
+    *nc += 1;
+}
+
 /// Scratch of the Galerkin product.
 #[derive(Clone, Debug, Default)]
 struct GalerkinWork {
     member_ptr: Vec<usize>,
     members: Vec<u32>,
     marker: Vec<u32>,
+    acc: Vec<f64>,
     row_col: Vec<u32>,
-    row_val: Vec<f64>,
 }
 
 /// `out = P^T A P` for the piecewise-constant `P` of `agg` (`nc` aggregates); `false` if a
@@ -259,7 +466,7 @@ fn galerkin(
     w.members.clear();
     w.members.resize(w.member_ptr[nc], 0);
     w.marker.clear();
-    w.marker.resize(nc, 0); // fill position
+    w.marker.resize(nc + 1, 0); // fill position
     for (i, &g) in agg.iter().enumerate() {
         if g != NONE {
             let p = &mut w.marker[g as usize];
@@ -267,49 +474,64 @@ fn galerkin(
             *p += 1;
         }
     }
+    // Dense accumulator over the coarse columns (slot `nc` collects the excluded ones);
+    // `marker[c] == ci` once column `c` is listed for coarse row `ci`. No branches per
+    // entry; each coarse entry is summed in the order of the fine entries.
     w.marker.fill(NONE);
+    w.acc.clear();
+    w.acc.resize(4 * (nc + 1), 0.0);
+    let dummy = nc as u32;
     out.clear(nc);
     for ci in 0..nc {
-        w.row_col.clear();
-        w.row_val.clear();
+        let members = &w.members[w.member_ptr[ci]..w.member_ptr[ci + 1]];
+        let bound: usize = members
+            .iter()
+            .map(|&i| a.ptr[i as usize + 1] - a.ptr[i as usize])
+            .sum::<usize>()
+            + 1;
+        if w.row_col.len() < bound {
+            w.row_col.resize(bound, 0);
+        }
+        let mut len = 0usize;
         let mut d = 0.0;
-        for &i in &w.members[w.member_ptr[ci]..w.member_ptr[ci + 1]] {
+        let ci32 = ci as u32;
+        for &i in members {
             let i = i as usize;
             d += a.diag[i];
             let (s, e) = (a.ptr[i], a.ptr[i + 1]);
-            for (&c, &v) in a.col[s..e].iter().zip(&a.val[s..e]) {
-                let cj = agg[c as usize];
-                if cj == NONE {
-                    continue;
-                }
-                if cj as usize == ci {
-                    d += v;
-                } else {
-                    let slot = &mut w.marker[cj as usize];
-                    if *slot == NONE {
-                        *slot = w.row_col.len() as u32;
-                        w.row_col.push(cj);
-                        w.row_val.push(v);
-                    } else {
-                        w.row_val[*slot as usize] += v;
-                    }
-                }
+            // four accumulator lanes per coarse column (entry k to lane k mod 4), so that
+            // consecutive fine entries of the same aggregate do not wait on each other
+            for (k, (&c, &v)) in a.col[s..e].iter().zip(&a.val[s..e]).enumerate() {
+                let cj = agg[c as usize].min(dummy);
+                let new = w.marker[cj as usize] != ci32;
+                w.marker[cj as usize] = ci32;
+                w.row_col[len] = cj;
+                len += new as usize;
+                w.acc[4 * cj as usize + (k & 3)] += v;
             }
         }
-        for &c in &w.row_col {
-            w.marker[c as usize] = NONE;
-        }
-        for (&c, &v) in w.row_col.iter().zip(&w.row_val) {
-            if (c as usize) < ci {
+        let acc = &mut w.acc;
+        let mut take = |c: u32| -> f64 {
+            let l = &mut acc[4 * c as usize..4 * c as usize + 4];
+            let v = (l[0] + l[1]) + (l[2] + l[3]);
+            l.fill(0.0);
+            v
+        };
+        take(dummy);
+        let row = &w.row_col[..len];
+        for &c in row {
+            if c == ci32 {
+                d += take(c);
+            } else if c < ci32 {
                 out.col.push(c);
-                out.val.push(v);
+                out.val.push(take(c));
             }
         }
         out.mid.push(out.col.len());
-        for (&c, &v) in w.row_col.iter().zip(&w.row_val) {
-            if (c as usize) > ci {
+        for &c in row {
+            if c > ci32 && c != dummy {
                 out.col.push(c);
-                out.val.push(v);
+                out.val.push(take(c));
             }
         }
         out.ptr.push(out.col.len());
@@ -407,6 +629,7 @@ pub struct Amg {
     tmp_mat: LevelMat,
     tmp_mat2: LevelMat,
     tmp_agg: Vec<u32>,
+    tmp_agg0: Vec<u32>,
     tmp_agg2: Vec<u32>,
     gw: GalerkinWork,
 }
@@ -449,9 +672,17 @@ impl Amg {
         if self.mats.is_empty() {
             self.mats.push(LevelMat::default());
         }
-        if !self.mats[0].copy_from(a) {
+        // level 0: copied, and with greedy aggregation aggregated in the same pass
+        let fused = p.passes == 0 && a.n > p.max_coarse.max(1);
+        let nc0 = if fused {
+            let agg = &mut self.tmp_agg0;
+            self.mats[0].copy_and_aggregate(a, Some((p.theta, p.dd, p.agg_size, agg)))
+        } else {
+            self.mats[0].copy_and_aggregate(a, None)
+        };
+        let Some(nc0) = nc0 else {
             return false;
-        }
+        };
         let mut l = 0;
         loop {
             let n = self.mats[l].n;
@@ -460,6 +691,7 @@ impl Amg {
             }
             // matching passes: tmp_agg = their composition, tmp_mat = the pass's coarse matrix
             let passes = p.passes.max(1);
+            let greedy_pass = p.passes == 0;
             let mut nc = n;
             let mut ok = true;
             if self.mats.len() <= l + 1 {
@@ -477,7 +709,14 @@ impl Amg {
                 } else {
                     &self.tmp_mat
                 };
-                nc = pair(src, p.theta, p.dd, &mut self.tmp_agg2);
+                nc = if greedy_pass && l == 0 && fused {
+                    std::mem::swap(&mut self.tmp_agg2, &mut self.tmp_agg0);
+                    nc0
+                } else if greedy_pass {
+                    greedy(src, p.theta, p.dd, p.agg_size, &mut self.tmp_agg2)
+                } else {
+                    pair(src, p.theta, p.dd, &mut self.tmp_agg2)
+                };
                 ok = galerkin(src, &self.tmp_agg2, nc, &mut self.gw, &mut dst);
                 if pass == 0 {
                     std::mem::swap(&mut self.tmp_agg, &mut self.tmp_agg2);
@@ -612,5 +851,88 @@ fn cycle(
     }
     for _ in 0..p.sweeps {
         m.backward(b, x);
+    }
+}
+
+#[cfg(test)]
+mod profile {
+    use super::*;
+    use crate::linsolve::testgen::mps_lattice_n;
+    use std::time::Instant;
+
+    fn ms<T>(f: impl FnMut() -> T) -> f64 {
+        let mut f = f;
+        f();
+        let mut ts: Vec<f64> = (0..5)
+            .map(|_| {
+                let t = Instant::now();
+                std::hint::black_box(f());
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        ts.sort_by(f64::total_cmp);
+        ts[2]
+    }
+
+    /// `cargo test --release --no-default-features --lib amg_profile -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn amg_profile() {
+        for (dim, n) in [(2, 40_000), (3, 20_000)] {
+            let s = mps_lattice_n(dim, n, 1e-3, 42);
+            let a = &s.a;
+            let mut y = vec![0.0; a.n];
+            let t_spmv = ms(|| a.mul_vec(&s.b, &mut y));
+            let mut m0 = LevelMat::default();
+            let t_copy = ms(|| m0.copy_from(a));
+            let mut agg = Vec::new();
+            let t_pair = ms(|| pair(&m0, 0.25, 5.0, &mut agg));
+            let nc = pair(&m0, 0.25, 5.0, &mut agg);
+            let mut gw = GalerkinWork::default();
+            let mut m1 = LevelMat::default();
+            let t_gal = ms(|| galerkin(&m0, &agg, nc, &mut gw, &mut m1));
+            let mut agg2 = Vec::new();
+            let t_pair2 = ms(|| pair(&m1, 0.25, 5.0, &mut agg2));
+            let nc2 = pair(&m1, 0.25, 5.0, &mut agg2);
+            let mut m2 = LevelMat::default();
+            let t_gal2 = ms(|| galerkin(&m1, &agg2, nc2, &mut gw, &mut m2));
+            let mut amg = Amg::new();
+            let t_setup = ms(|| amg.setup(a));
+            let mut z = vec![0.0; a.n];
+            let t_apply = ms(|| amg.apply(&s.b, &mut z));
+            let mut r = vec![0.0; a.n];
+            let t_fwd0 = ms(|| m0.forward_from_zero(&s.b, &mut z, &mut r));
+            let t_bwd = ms(|| m0.backward(&s.b, &mut z));
+            let z0 = z.clone();
+            let t_bwd2 = ms(|| {
+                z.copy_from_slice(&z0);
+                m0.backward(&s.b, &mut z)
+            });
+            let t_bwd3 = ms(|| {
+                z.fill(0.0);
+                m0.backward(&s.b, &mut z)
+            });
+            let t_fwd = ms(|| {
+                z.fill(0.0);
+                m0.forward(&s.b, &mut z)
+            });
+            let nden = z0.iter().filter(|v| v.is_subnormal()).count();
+            eprintln!("  bwd from z0 {t_bwd2:.2}, from 0 {t_bwd3:.2}, fwd from 0 {t_fwd:.2}; subnormal {nden}");
+            let t_res = ms(|| m0.residual(&s.b, &z, &mut r));
+            eprintln!("  fwd0 {t_fwd0:.2} bwd {t_bwd:.2} residual {t_res:.2} ms");
+            eprintln!(
+                "{dim}D n={}: nnz/row {:.1}, A1 {} rows nnz/row {:.1}, A2 {} rows nnz/row {:.1}",
+                a.n,
+                m0.nnz() as f64 / a.n as f64,
+                m1.n,
+                m1.nnz() as f64 / m1.n as f64,
+                m2.n,
+                m2.nnz() as f64 / m2.n as f64
+            );
+            eprintln!(
+                "  spmv {t_spmv:.2} copy {t_copy:.2} pair {t_pair:.2} gal {t_gal:.2} pair2 {t_pair2:.2} gal2 {t_gal2:.2} | setup {t_setup:.2} apply {t_apply:.2} ms; levels {:?}",
+                amg.level_sizes()
+            );
+        }
     }
 }

@@ -549,32 +549,43 @@ fn amg_preconditioner_is_symmetric_positive_definite() {
 #[ignore]
 fn amg_tuning() {
     use std::time::Instant;
-    let variants: Vec<(&str, AmgParams)> = vec![
-        ("V p2", AmgParams::default()),
-        (
-            "W p2",
-            AmgParams {
-                cycle: 2,
-                ..Default::default()
-            },
-        ),
-        (
-            "V p3",
-            AmgParams {
-                passes: 3,
-                ..Default::default()
-            },
-        ),
-        (
-            "W p3",
-            AmgParams {
-                passes: 3,
-                cycle: 2,
-                ..Default::default()
-            },
-        ),
-    ];
-    for (dim, n) in [(2, 10_000), (2, 40_000), (3, 20_000)] {
+    // AMG_VARIANTS="c1p2,c2p0g4,...": c = cycle, p = passes, g = agg_size, m = max_coarse,
+    // t = theta * 100, s = sweeps
+    let spec = std::env::var("AMG_VARIANTS").unwrap_or("c1p2,c2p2,c1p0g4,c2p0g4".into());
+    let variants: Vec<(String, AmgParams)> = spec
+        .split(',')
+        .map(|tok| {
+            let mut p = AmgParams::default();
+            let mut chars = tok.chars().peekable();
+            while let Some(k) = chars.next() {
+                let mut num = String::new();
+                while let Some(c) = chars.peek().filter(|c| c.is_ascii_digit()) {
+                    num.push(*c);
+                    chars.next();
+                }
+                let v: usize = num.parse().unwrap();
+                match k {
+                    'c' => p.cycle = v,
+                    'p' => p.passes = v,
+                    'g' => p.agg_size = v,
+                    'm' => p.max_coarse = v,
+                    't' => p.theta = v as f64 / 100.0,
+                    's' => p.sweeps = v,
+                    _ => panic!("bad variant {tok}"),
+                }
+            }
+            (tok.to_string(), p)
+        })
+        .collect();
+    let sizes: Vec<(usize, usize)> = std::env::var("AMG_SIZES")
+        .unwrap_or("2:10000,2:40000,3:20000".into())
+        .split(',')
+        .map(|t| {
+            let (d, n) = t.split_once(':').unwrap();
+            (d.parse().unwrap(), n.parse().unwrap())
+        })
+        .collect();
+    for (dim, n) in sizes {
         for alpha in [1e-4, 1e-2] {
             let s = mps_lattice_n(dim, n, alpha, 42);
             let mut solver = PpeSolver::new();
