@@ -5,7 +5,8 @@
 //!
 //! * [`Method::Cg`]: hand-written preconditioned conjugate gradient over the CSR arrays,
 //!   with [`Preconditioner::Jacobi`], [`Preconditioner::Ic0`] (incomplete Cholesky with
-//!   zero fill, see [`Ic0`]) or none. Above [`SolverParams::parallel_threshold`] unknowns
+//!   zero fill, see [`Ic0`]), [`Preconditioner::Amg`] (aggregation algebraic multigrid,
+//!   see [`Amg`]) or none. Above [`SolverParams::parallel_threshold`] unknowns
 //!   the SpMV and vector kernels run on rayon; every reduction uses fixed chunks added in
 //!   order, so the result is bit-identical for any number of threads.
 //! * [`Method::Cholesky`]: faer's sparse `L L^T` (AMD ordering), the symbolic analysis
@@ -49,9 +50,10 @@ pub enum Preconditioner {
     /// factorisation costs ~10 (2D) to ~35 (3D) SpMVs and its triangular solves are
     /// sequential, so it only wins on ill-conditioned 2D systems from a cold start.
     Ic0,
-    /// Aggregation algebraic multigrid (see [`Amg`]): one symmetric V-cycle of
-    /// Gauss-Seidel-smoothed pairwise aggregation per iteration, the hierarchy rebuilt
-    /// every solve.
+    /// Unsmoothed aggregation algebraic multigrid (see [`Amg`]): one symmetric
+    /// Gauss-Seidel W-cycle per iteration, the hierarchy rebuilt every solve (6-10x fewer
+    /// iterations than Jacobi; the setup costs ~10-20 SpMVs and the cycle ~2-3, so it
+    /// pays off only when Jacobi needs many iterations; sequential).
     Amg,
     /// Plain CG.
     None,

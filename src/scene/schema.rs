@@ -555,3 +555,26 @@ pub struct BoundsSpec {
     pub min: Vec<f64>,
     pub max: Vec<f64>,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ppe_preconditioner_names() {
+        for (name, want) in [
+            ("jacobi", PreconditionerName::Jacobi),
+            ("ic0", PreconditionerName::Ic0),
+            ("amg", PreconditionerName::Amg),
+            ("none", PreconditionerName::None),
+        ] {
+            let s: PpeSection = toml::from_str(&format!("preconditioner = \"{name}\"")).unwrap();
+            assert_eq!(s.preconditioner, want);
+        }
+        assert!(toml::from_str::<PpeSection>("preconditioner = \"multigrid\"").is_err());
+        assert_eq!(
+            PpeSection::default().preconditioner,
+            PreconditionerName::Jacobi
+        );
+    }
+}
