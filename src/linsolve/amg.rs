@@ -549,12 +549,15 @@ fn galerkin(
 struct DenseCholesky {
     n: usize,
     l: Vec<f64>,
+    /// Pivots replaced in the last factorisation.
+    pivot_fixes: usize,
 }
 
 impl DenseCholesky {
     fn factor(&mut self, m: &LevelMat) -> bool {
         let n = m.n;
         self.n = n;
+        self.pivot_fixes = 0;
         self.l.clear();
         self.l.resize(n * n, 0.0);
         for i in 0..n {
@@ -572,8 +575,17 @@ impl DenseCholesky {
                     s -= l[ri + k] * l[rj + k];
                 }
                 if i == j {
-                    if !(s > 0.0 && s.is_finite()) {
+                    if !s.is_finite() {
                         return false;
+                    }
+                    // A (near-)zero pivot: a singular coarse matrix (e.g. a fluid region
+                    // without a Dirichlet particle and no compressibility). Replace it by
+                    // the diagonal (Kershaw's fix, as in IC(0)): the coarse solve is then
+                    // approximate but the preconditioner stays positive definite.
+                    let aii = m.diag[i];
+                    if s <= 1e-12 * aii {
+                        s = aii;
+                        self.pivot_fixes += 1;
                     }
                     l[ri + i] = s.sqrt();
                 } else {
@@ -644,6 +656,12 @@ impl Amg {
             params,
             ..Self::default()
         }
+    }
+
+    /// Pivots of the coarsest level's dense Cholesky replaced in the last setup (a
+    /// singular coarse matrix).
+    pub fn coarse_pivot_fixes(&self) -> usize {
+        self.coarse.pivot_fixes
     }
 
     /// Number of levels of the last setup (1: the matrix itself is factored densely).

@@ -522,6 +522,41 @@ fn amg_small_and_diagonal_systems() {
 }
 
 #[test]
+fn amg_handles_a_singular_consistent_system() {
+    // pure-Neumann 2D grid Laplacian (row sums zero), right-hand side orthogonal to the
+    // constants: the coarse matrices are singular too, the dense factor fixes its pivot
+    let side = 40;
+    let n = side * side;
+    let mut a = CsrMatrix::new(n);
+    for i in 0..n {
+        let (x, y) = (i % side, i / side);
+        let mut row = Vec::new();
+        for (ok, j) in [
+            (x > 0, i.wrapping_sub(1)),
+            (x + 1 < side, i + 1),
+            (y > 0, i.wrapping_sub(side)),
+            (y + 1 < side, i + side),
+        ] {
+            if ok {
+                row.push((j, -1.0));
+            }
+        }
+        row.push((i, row.len() as f64));
+        a.push_row(row.into_iter());
+    }
+    let mut b: Vec<f64> = (0..n).map(|i| ((i * 7 % 13) as f64).sin()).collect();
+    let mean = b.iter().sum::<f64>() / n as f64;
+    b.iter_mut().for_each(|v| *v -= mean);
+    let mut solver = PpeSolver::new();
+    let mut x = vec![0.0; n];
+    let ia = solver
+        .solve(&a, &b, &mut x, &cg(Preconditioner::Amg, 1e-8))
+        .unwrap();
+    assert!(solver.amg().coarse_pivot_fixes() >= 1);
+    assert!(rel_residual(&a, &b, &x) <= 1.0001e-8, "{ia:?}");
+}
+
+#[test]
 fn amg_preconditioner_is_symmetric_positive_definite() {
     for dim in [2, 3] {
         let s = mps_lattice_n(dim, 3000, 1e-3, 23);
