@@ -129,9 +129,8 @@ impl LevelMat {
         self.n = n;
         // one extra slot at the end: where the diagonal entries are written (and dropped)
         let sink = off;
-        self.col.clear();
+        // every slot is written below: only new slots need initialising (no memset)
         self.col.resize(off + 1, 0);
-        self.val.clear();
         self.val.resize(off + 1, 0.0);
         for v in [&mut self.ptr, &mut self.mid] {
             v.clear();
@@ -478,8 +477,11 @@ fn galerkin(
     // `marker[c] == ci` once column `c` is listed for coarse row `ci`. No branches per
     // entry; each coarse entry is summed in the order of the fine entries.
     w.marker.fill(NONE);
-    w.acc.clear();
-    w.acc.resize(4 * (nc + 1), 0.0);
+    // all zeros between uses (each slot is reset when its entry is taken), so only new
+    // slots are initialised
+    if w.acc.len() < 4 * (nc + 1) {
+        w.acc.resize(4 * (nc + 1), 0.0);
+    }
     let dummy = nc as u32;
     out.clear(nc);
     for ci in 0..nc {
@@ -536,6 +538,7 @@ fn galerkin(
         }
         out.ptr.push(out.col.len());
         if !(d > 0.0 && d.is_finite()) {
+            w.acc.fill(0.0);
             return false;
         }
         out.diag.push(d);
