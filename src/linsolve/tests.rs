@@ -662,3 +662,22 @@ fn amg_tuning() {
         }
     }
 }
+
+#[test]
+fn amg_reused_buffers_give_the_same_bits() {
+    let s2 = mps_lattice_n(2, 4000, 1e-3, 31);
+    let s3 = mps_lattice_n(3, 3000, 1e-2, 32);
+    let p = cg(Preconditioner::Amg, 1e-10);
+    let solve = |solver: &mut PpeSolver, s: &super::testgen::TestSystem| {
+        let mut x = vec![0.0; s.a.n];
+        solver.solve(&s.a, &s.b, &mut x, &p).unwrap();
+        x.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    };
+    let fresh2 = solve(&mut PpeSolver::new(), &s2);
+    let fresh3 = solve(&mut PpeSolver::new(), &s3);
+    let mut solver = PpeSolver::new();
+    for _ in 0..2 {
+        assert_eq!(solve(&mut solver, &s2), fresh2);
+        assert_eq!(solve(&mut solver, &s3), fresh3);
+    }
+}
