@@ -5,7 +5,8 @@
 //!
 //! * [`Method::Cg`]: hand-written preconditioned conjugate gradient over the CSR arrays,
 //!   with [`Preconditioner::Jacobi`], [`Preconditioner::Ic0`] (incomplete Cholesky with
-//!   zero fill, see [`Ic0`]) or none. Above [`SolverParams::parallel_threshold`] unknowns
+//!   zero fill, see [`Ic0`]), [`Preconditioner::Amg`] (aggregation algebraic multigrid,
+//!   see [`Amg`]) or none. Above [`SolverParams::parallel_threshold`] unknowns
 //!   the SpMV and vector kernels run on rayon; every reduction uses fixed chunks added in
 //!   order, so the result is bit-identical for any number of threads.
 //! * [`Method::Cholesky`]: faer's sparse `L L^T` (AMD ordering), the symbolic analysis
@@ -22,12 +23,14 @@
 //!
 //! Default: CG + Jacobi, tolerance 1e-8 (relative), 2000 iterations.
 
+mod amg;
 mod csr;
 mod faer_backend;
 mod ic0;
 #[doc(hidden)]
 pub mod testgen;
 
+pub use amg::{Amg, AmgParams};
 pub use csr::CsrMatrix;
 pub use faer_backend::{faer_cg, FaerCgResult};
 pub use ic0::Ic0;
@@ -47,6 +50,11 @@ pub enum Preconditioner {
     /// factorisation costs ~10 (2D) to ~35 (3D) SpMVs and its triangular solves are
     /// sequential, so it only wins on ill-conditioned 2D systems from a cold start.
     Ic0,
+    /// Unsmoothed aggregation algebraic multigrid (see [`Amg`]): one symmetric
+    /// Gauss-Seidel W-cycle per iteration, the hierarchy rebuilt every solve (6-10x fewer
+    /// iterations than Jacobi; the setup costs ~10-20 SpMVs and the cycle ~2-3, so it
+    /// pays off only when Jacobi needs many iterations; sequential).
+    Amg,
     /// Plain CG.
     None,
 }
@@ -139,12 +147,23 @@ pub struct PpeSolver {
     inv_diag: Vec<f64>,
     col32: Vec<u32>,
     ic0: Ic0,
+    amg: Amg,
     cholesky: faer_backend::CholeskyCache,
 }
 
 impl PpeSolver {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// The AMG preconditioner (its hierarchy from the last [`Preconditioner::Amg`] solve).
+    pub fn amg(&self) -> &Amg {
+        &self.amg
+    }
+
+    /// The AMG preconditioner, e.g. to change its [`AmgParams`].
+    pub fn amg_mut(&mut self) -> &mut Amg {
+        &mut self.amg
     }
 
     /// Solves `A x = b`; `x` is the warm start on input and the solution on output.
@@ -253,6 +272,9 @@ impl PpeSolver {
         if pre == Preconditioner::Ic0 && !self.ic0.factor(a) {
             return Err(SolveError::NotPositiveDefinite);
         }
+        if pre == Preconditioner::Amg && !self.amg.setup(a) {
+            return Err(SolveError::NotPositiveDefinite);
+        }
         let Self {
             r,
             z,
@@ -260,11 +282,12 @@ impl PpeSolver {
             q,
             inv_diag,
             ic0,
+            amg,
             ..
         } = self;
 
         // z = M^{-1} r, returns r . z
-        let precondition = |r: &[f64], z: &mut [f64]| -> f64 {
+        let mut precondition = |r: &[f64], z: &mut [f64]| -> f64 {
             match pre {
                 Preconditioner::Jacobi => {
                     for ((zi, &ri), &di) in z.iter_mut().zip(r).zip(inv_diag.iter()) {
@@ -274,6 +297,10 @@ impl PpeSolver {
                 }
                 Preconditioner::Ic0 => {
                     ic0.apply(r, z);
+                    dot(r, z, parallel)
+                }
+                Preconditioner::Amg => {
+                    amg.apply(r, z);
                     dot(r, z, parallel)
                 }
                 Preconditioner::None => {
@@ -332,10 +359,7 @@ impl PpeSolver {
                 let rz_new = match pre {
                     Preconditioner::Jacobi => rz_jac,
                     Preconditioner::None => rr,
-                    Preconditioner::Ic0 => {
-                        ic0.apply(r, z);
-                        dot(r, z, parallel)
-                    }
+                    Preconditioner::Ic0 | Preconditioner::Amg => precondition(r, z),
                 };
                 let beta = rz_new / rz;
                 rz = rz_new;

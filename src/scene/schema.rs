@@ -228,7 +228,7 @@ pub struct PpeSection {
     /// `cg` (preconditioned conjugate gradient) or `cholesky` (sparse direct, faer).
     #[serde(default = "default_method")]
     pub method: MethodName,
-    /// `jacobi`, `ic0` or `none`.
+    /// `jacobi`, `ic0`, `amg` (aggregation algebraic multigrid) or `none`.
     #[serde(default = "default_precond")]
     pub preconditioner: PreconditionerName,
     /// Relative residual `||b - Ax|| / ||b||`.
@@ -273,6 +273,7 @@ pub enum MethodName {
 pub enum PreconditionerName {
     Jacobi,
     Ic0,
+    Amg,
     None,
 }
 fn default_tol() -> f64 {
@@ -553,4 +554,27 @@ pub struct Output {
 pub struct BoundsSpec {
     pub min: Vec<f64>,
     pub max: Vec<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ppe_preconditioner_names() {
+        for (name, want) in [
+            ("jacobi", PreconditionerName::Jacobi),
+            ("ic0", PreconditionerName::Ic0),
+            ("amg", PreconditionerName::Amg),
+            ("none", PreconditionerName::None),
+        ] {
+            let s: PpeSection = toml::from_str(&format!("preconditioner = \"{name}\"")).unwrap();
+            assert_eq!(s.preconditioner, want);
+        }
+        assert!(toml::from_str::<PpeSection>("preconditioner = \"multigrid\"").is_err());
+        assert_eq!(
+            PpeSection::default().preconditioner,
+            PreconditionerName::Jacobi
+        );
+    }
 }

@@ -1,0 +1,959 @@
+//! Aggregation-based algebraic multigrid (AMG) preconditioner for the PPE.
+//!
+//! Unsmoothed ("plain") aggregation AMG in the spirit of Notay's aggregation AMG
+//! (Y. Notay, "An aggregation-based algebraic multigrid method", ETNA 37, 2010; A. Napov
+//! and Y. Notay, SIAM J. Sci. Comput. 34, 2012), with the aggregates of Vanek, Mandel and
+//! Brezina's greedy scheme (Computing 56, 1996) but no prolongation smoothing. The
+//! hierarchy is built from the matrix alone, every solve (the MPS pattern changes every
+//! step), so the setup is kept to a few passes over the entries:
+//!
+//! * **Aggregation** (default, [`AmgParams::passes`] = 0): one greedy pass in index
+//!   order; each node not yet aggregated forms an aggregate with its up to
+//!   [`AmgParams::agg_size`]` - 1` (default 3) strongest not yet aggregated neighbours
+//!   among the strong ones, `-a_ij >= theta max_k (-a_ik)`. On the fine level it runs in
+//!   the same pass as the copy of the matrix. Alternatively ([`AmgParams::passes`] >= 1)
+//!   Notay's pairwise matching applied `passes` times (each node paired with its
+//!   strongest free strong neighbour, the coarse matrix formed in between): the same
+//!   iteration counts for 2 passes, but about twice the setup. Rows that are strongly
+//!   diagonally dominant (`a_ii >= dd sum_j |a_ij|`, e.g. next to the free surface when
+//!   the compressibility term is large) are left out of the coarse grid, as in Notay's
+//!   method: the smoother handles them.
+//! * **Prolongation**: piecewise constant, so the Galerkin coarse matrix `P^T A P` is
+//!   simply `A_c[I][J] = sum_{i in I, j in J} a_ij`, one pass over the fine entries.
+//! * **Levels** until at most [`AmgParams::max_coarse`] (50) unknowns, then a dense
+//!   Cholesky factor on the coarsest level.
+//! * **Cycle**: one forward Gauss-Seidel sweep before and one backward sweep after the
+//!   coarse correction, so the preconditioner is symmetric positive definite and plain
+//!   CG applies; a W-cycle by default ([`AmgParams::cycle`] = 2: the coarse problem is
+//!   solved by two cycles, `x = B b; x += B (b - A x)`, still symmetric), which costs
+//!   little with a coarsening ratio of ~4 and needs ~30 % fewer iterations than the
+//!   V-cycle. The first forward sweep starts from zero, so it reads only the strictly
+//!   lower part of a row, and the residual after it, `r = -U x`, is accumulated in the
+//!   same pass by symmetry (`r_k -= a_ik x_i` for `k < i`): pre-smoothing plus residual
+//!   cost half a matrix-vector product, the backward sweep one.
+//!
+//! The matrix is assumed symmetric (as the PCG does). Setup and cycle run sequentially,
+//! with sums in a fixed order, so the preconditioner (and the PCG result) is bit-identical
+//! for any number of rayon threads; the PCG's own kernels stay parallel.
+
+use super::csr::CsrMatrix;
+
+/// Not in any aggregate (excluded from the coarse grid).
+const NONE: u32 = u32::MAX;
+/// Not yet aggregated (during the matching).
+const UNSET: u32 = u32::MAX - 1;
+
+/// Tuning of [`Amg`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AmgParams {
+    /// Strength threshold of the matching: `-a_ij >= theta max_k (-a_ik)`.
+    pub theta: f64,
+    /// Rows with `a_ii >= dd sum_j |a_ij|` are not aggregated.
+    pub dd: f64,
+    /// Pairwise matching passes per level (2: aggregates of up to 4); 0: one greedy pass
+    /// instead, see [`AmgParams::agg_size`].
+    pub passes: usize,
+    /// With `passes == 0`: aggregates of a node and its `agg_size - 1` strongest not yet
+    /// aggregated strong neighbours, in one pass.
+    pub agg_size: usize,
+    /// Coarsen until at most this many unknowns (dense Cholesky there).
+    pub max_coarse: usize,
+    /// 1: V-cycle, 2: W-cycle.
+    pub cycle: usize,
+    /// Gauss-Seidel sweeps before (forward) and after (backward) the coarse correction.
+    pub sweeps: usize,
+}
+
+impl Default for AmgParams {
+    fn default() -> Self {
+        Self {
+            theta: 0.25,
+            dd: 5.0,
+            passes: 0,
+            agg_size: 4,
+            max_coarse: 50,
+            cycle: 2,
+            sweeps: 1,
+        }
+    }
+}
+
+/// One level's matrix: diagonal apart, each row's strictly lower entries first, then the
+/// strictly upper ones.
+#[derive(Clone, Debug, Default)]
+struct LevelMat {
+    n: usize,
+    /// Row `i` is `ptr[i]..ptr[i + 1]`; its lower part ends at `mid[i]`.
+    ptr: Vec<usize>,
+    mid: Vec<usize>,
+    col: Vec<u32>,
+    val: Vec<f64>,
+    diag: Vec<f64>,
+    inv_diag: Vec<f64>,
+}
+
+impl LevelMat {
+    fn clear(&mut self, n: usize) {
+        self.n = n;
+        self.ptr.clear();
+        self.ptr.push(0);
+        self.mid.clear();
+        self.col.clear();
+        self.val.clear();
+        self.diag.clear();
+        self.inv_diag.clear();
+    }
+
+    /// Copies `a`; `false` if a row has no (or more than one) diagonal entry, a
+    /// non-positive one, or a column out of range.
+    #[cfg(test)]
+    fn copy_from(&mut self, a: &CsrMatrix) -> bool {
+        self.copy_and_aggregate(a, None).is_some()
+    }
+
+    /// [`LevelMat::copy_from`], and with `greedy = Some((theta, dd, size, agg))` the
+    /// [`greedy`] aggregation of `a` in the same pass (each row right after its copy);
+    /// returns the number of aggregates (0 without `greedy`).
+    fn copy_and_aggregate(
+        &mut self,
+        a: &CsrMatrix,
+        mut greedy: Option<(f64, f64, usize, &mut Vec<u32>)>,
+    ) -> Option<usize> {
+        let n = a.n;
+        let mut nc = 0u32;
+        if let Some((_, _, _, agg)) = greedy.as_mut() {
+            agg.clear();
+            agg.resize(n, UNSET);
+        }
+        let off = a.nnz().checked_sub(n)?;
+        self.n = n;
+        // one extra slot at the end: where the diagonal entries are written (and dropped)
+        let sink = off;
+        // every slot is written below: only new slots need initialising (no memset)
+        self.col.resize(off + 1, 0);
+        self.val.resize(off + 1, 0.0);
+        for v in [&mut self.ptr, &mut self.mid] {
+            v.clear();
+            v.resize(n + 1, 0);
+        }
+        self.mid.truncate(n);
+        self.diag.clear();
+        self.diag.resize(n, 0.0);
+        self.inv_diag.clear();
+        self.inv_diag.resize(n, 0.0);
+        let (col, val) = (&mut self.col, &mut self.val);
+        let mut start = 0usize;
+        let mut valid = true;
+        for i in 0..n {
+            let (s, e) = (a.row_ptr[i], a.row_ptr[i + 1]);
+            if e <= s {
+                return None;
+            }
+            // count the lower entries, then write lower and upper parts in order, without
+            // branches (the diagonal goes to the sink slot)
+            let (cs, vs) = (&a.col[s..e], &a.val[s..e]);
+            let nlow: usize = cs.iter().map(|&c| (c < i) as usize).sum();
+            let end = (start + (e - s) - 1).min(off);
+            let (mut lo, mut hi) = (start, start + nlow);
+            let (mut d, mut nd) = (0.0, 0usize);
+            for (&c, &v) in cs.iter().zip(vs) {
+                let low = c < i;
+                let isd = c == i;
+                valid &= c < n;
+                let pos = if isd {
+                    sink
+                } else if low {
+                    lo
+                } else {
+                    hi
+                }
+                .min(sink);
+                col[pos] = c as u32;
+                val[pos] = v;
+                lo += low as usize;
+                hi += (!low & !isd) as usize;
+                d = if isd { v } else { d };
+                nd += isd as usize;
+            }
+            if nd != 1 || !(d > 0.0 && d.is_finite()) {
+                return None;
+            }
+            self.mid[i] = lo;
+            self.ptr[i + 1] = end;
+            self.diag[i] = d;
+            self.inv_diag[i] = 1.0 / d;
+            if let Some((theta, dd, size, agg)) = greedy.as_mut().filter(|_| valid) {
+                let (cs, vs) = (&col[start..end], &val[start..end]);
+                greedy_row(i, cs, vs, d, *theta, *dd, *size, agg, &mut nc);
+            }
+            start = end;
+        }
+        col.truncate(off);
+        val.truncate(off);
+        valid.then_some(nc as usize)
+    }
+
+    fn nnz(&self) -> usize {
+        self.col.len() + self.n
+    }
+
+    /// `x = ` one forward Gauss-Seidel sweep from `x = 0`, and `r = b - A x`.
+    fn forward_from_zero(&self, b: &[f64], x: &mut [f64], r: &mut [f64]) {
+        assert!(x.len() == self.n && b.len() == self.n && r.len() == self.n);
+        r.fill(0.0);
+        for i in 0..self.n {
+            let (s, m) = (self.ptr[i], self.mid[i]);
+            let (cs, vs) = (&self.col[s..m], &self.val[s..m]);
+            let xi = (b[i] - sparse_dot(cs, vs, x)) * self.inv_diag[i];
+            x[i] = xi;
+            // r_k = -sum_{j > k} a_kj x_j, accumulated from row i's lower part by symmetry
+            for (&c, &v) in cs.iter().zip(vs) {
+                r[c as usize] -= v * xi;
+            }
+        }
+    }
+
+    /// One forward Gauss-Seidel sweep on `x`.
+    fn forward(&self, b: &[f64], x: &mut [f64]) {
+        assert!(x.len() == self.n && b.len() == self.n);
+        for i in 0..self.n {
+            let (s, e) = (self.ptr[i], self.ptr[i + 1]);
+            x[i] = (b[i] - sparse_dot(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
+        }
+    }
+
+    /// One backward Gauss-Seidel sweep on `x`. Each row is read from its end, so the
+    /// whole sweep streams through memory downwards (rows downwards but entries upwards
+    /// defeated the hardware prefetcher: 5x slower).
+    fn backward(&self, b: &[f64], x: &mut [f64]) {
+        assert!(x.len() == self.n && b.len() == self.n);
+        for i in (0..self.n).rev() {
+            let (s, e) = (self.ptr[i], self.ptr[i + 1]);
+            x[i] = (b[i] - sparse_dot_rev(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
+        }
+    }
+
+    /// `r = b - A x`.
+    fn residual(&self, b: &[f64], x: &[f64], r: &mut [f64]) {
+        assert!(x.len() == self.n && b.len() == self.n && r.len() == self.n);
+        for i in 0..self.n {
+            let (s, e) = (self.ptr[i], self.ptr[i + 1]);
+            r[i] = b[i] - self.diag[i] * x[i] - sparse_dot(&self.col[s..e], &self.val[s..e], x);
+        }
+    }
+}
+
+/// `sum_k vals[k] x[cols[k]]`, 4 accumulators in a fixed order.
+///
+/// Every level's columns are below its dimension (checked in [`LevelMat::copy_from`],
+/// by construction in [`galerkin`]), and the sweeps assert `x.len() == n`, so the
+/// gathers skip the bounds checks.
+#[inline(always)]
+fn sparse_dot(cols: &[u32], vals: &[f64], x: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let mut cc = cols.chunks_exact(4);
+    let mut vc = vals.chunks_exact(4);
+    let g = |c: u32| -> f64 {
+        debug_assert!((c as usize) < x.len());
+        // SAFETY: see above: `c < n == x.len()`.
+        unsafe { *x.get_unchecked(c as usize) }
+    };
+    for (c, v) in (&mut cc).zip(&mut vc) {
+        acc[0] += v[0] * g(c[0]);
+        acc[1] += v[1] * g(c[1]);
+        acc[2] += v[2] * g(c[2]);
+        acc[3] += v[3] * g(c[3]);
+    }
+    for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
+        acc[0] += v * g(c);
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// [`sparse_dot`] reading the entries from the last one down.
+#[inline(always)]
+fn sparse_dot_rev(cols: &[u32], vals: &[f64], x: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let mut cc = cols.rchunks_exact(4);
+    let mut vc = vals.rchunks_exact(4);
+    let g = |c: u32| -> f64 {
+        debug_assert!((c as usize) < x.len());
+        // SAFETY: as in `sparse_dot`.
+        unsafe { *x.get_unchecked(c as usize) }
+    };
+    for (c, v) in (&mut cc).zip(&mut vc) {
+        acc[3] += v[3] * g(c[3]);
+        acc[2] += v[2] * g(c[2]);
+        acc[1] += v[1] * g(c[1]);
+        acc[0] += v[0] * g(c[0]);
+    }
+    for (&c, &v) in cc.remainder().iter().zip(vc.remainder()).rev() {
+        acc[0] += v * g(c);
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// One pairwise matching pass: `agg[i]` = pair index or [`NONE`]; returns the number of
+/// pairs (and singletons).
+fn pair(m: &LevelMat, theta: f64, dd: f64, agg: &mut Vec<u32>) -> usize {
+    let n = m.n;
+    agg.clear();
+    agg.resize(n, UNSET);
+    for (i, g) in agg.iter_mut().enumerate() {
+        let off: f64 = m.val[m.ptr[i]..m.ptr[i + 1]].iter().map(|v| v.abs()).sum();
+        if m.diag[i] >= dd * off {
+            *g = NONE;
+        }
+    }
+    let mut nc = 0u32;
+    for i in 0..n {
+        if agg[i] != UNSET {
+            continue;
+        }
+        let (s, e) = (m.ptr[i], m.ptr[i + 1]);
+        let (cs, vs) = (&m.col[s..e], &m.val[s..e]);
+        let maxneg = vs.iter().fold(0.0f64, |a, &v| a.max(-v));
+        let mut best = NONE;
+        if maxneg > 0.0 {
+            // the first strongest (in row order) not yet matched neighbour with
+            // -a_ij >= theta max: a max over independent lanes, then a search
+            let key = |c: u32, v: f64| {
+                if agg[c as usize] == UNSET {
+                    -v
+                } else {
+                    f64::NEG_INFINITY
+                }
+            };
+            let mut mx = [f64::NEG_INFINITY; 4];
+            let mut cc = cs.chunks_exact(4);
+            let mut vc = vs.chunks_exact(4);
+            for (c, v) in (&mut cc).zip(&mut vc) {
+                for k in 0..4 {
+                    mx[k] = mx[k].max(key(c[k], v[k]));
+                }
+            }
+            for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
+                mx[0] = mx[0].max(key(c, v));
+            }
+            let m = mx[0].max(mx[1]).max(mx[2].max(mx[3]));
+            if m >= theta * maxneg {
+                if let Some(k) = cs.iter().zip(vs).position(|(&c, &v)| key(c, v) == m) {
+                    best = cs[k];
+                }
+            }
+        }
+        agg[i] = nc;
+        if best != NONE {
+            agg[best as usize] = nc;
+        }
+        nc += 1;
+    }
+    nc as usize
+}
+
+/// Greedy aggregation in one pass: each not yet aggregated node `i` (in index order) that
+/// is not strongly diagonally dominant forms an aggregate with its up to `size - 1`
+/// strongest not yet aggregated neighbours with `-a_ij >= theta max_k (-a_ik)` (the first
+/// in row order on ties). Returns the number of aggregates.
+fn greedy(m: &LevelMat, theta: f64, dd: f64, size: usize, agg: &mut Vec<u32>) -> usize {
+    agg.clear();
+    agg.resize(m.n, UNSET);
+    let mut nc = 0u32;
+    for i in 0..m.n {
+        let (s, e) = (m.ptr[i], m.ptr[i + 1]);
+        greedy_row(
+            i,
+            &m.col[s..e],
+            &m.val[s..e],
+            m.diag[i],
+            theta,
+            dd,
+            size,
+            agg,
+            &mut nc,
+        );
+    }
+    nc as usize
+}
+
+/// The step of [`greedy`] for row `i` (off-diagonal entries `cs`, `vs`, diagonal `d`).
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn greedy_row(
+    i: usize,
+    cs: &[u32],
+    vs: &[f64],
+    d: f64,
+    theta: f64,
+    dd: f64,
+    size: usize,
+    agg: &mut [u32],
+    nc: &mut u32,
+) {
+    const K: usize = 7;
+    if agg[i] != UNSET {
+        return;
+    }
+    let k = size.clamp(1, K + 1) - 1;
+    let (mut off, mut maxneg) = (0.0f64, 0.0f64);
+    for &v in vs {
+        off += v.abs();
+        maxneg = maxneg.max(-v);
+    }
+    if d >= dd * off {
+        agg[i] = NONE;
+        return;
+    }
+    // top-k strongest free neighbours, by insertion
+    let mut top_c = [NONE; K];
+    let mut top_v = [f64::NEG_INFINITY; K];
+    let thr = theta * maxneg;
+    if maxneg > 0.0 && k > 0 {
+        for (&c, &v) in cs.iter().zip(vs) {
+            let w = -v;
+            if w >= thr && w > top_v[k - 1] && agg[c as usize] == UNSET {
+                let mut p = k - 1;
+                while p > 0 && w > top_v[p - 1] {
+                    top_v[p] = top_v[p - 1];
+                    top_c[p] = top_c[p - 1];
+                    p -= 1;
+                }
+                top_v[p] = w;
+                top_c[p] = c;
+            }
+        }
+    }
+    agg[i] = *nc;
+    for &c in &top_c[..k] {
+        if c != NONE {
+            agg[c as usize] = *nc;
+        }
+    }
+    *nc += 1;
+}
+
+/// Scratch of the Galerkin product.
+#[derive(Clone, Debug, Default)]
+struct GalerkinWork {
+    member_ptr: Vec<usize>,
+    members: Vec<u32>,
+    marker: Vec<u32>,
+    acc: Vec<f64>,
+    row_col: Vec<u32>,
+}
+
+/// `out = P^T A P` for the piecewise-constant `P` of `agg` (`nc` aggregates); `false` if a
+/// coarse diagonal entry is not positive.
+fn galerkin(
+    a: &LevelMat,
+    agg: &[u32],
+    nc: usize,
+    w: &mut GalerkinWork,
+    out: &mut LevelMat,
+) -> bool {
+    // members of each aggregate, ascending (counting sort)
+    w.member_ptr.clear();
+    w.member_ptr.resize(nc + 1, 0);
+    for &g in agg {
+        if g != NONE {
+            w.member_ptr[g as usize + 1] += 1;
+        }
+    }
+    for k in 0..nc {
+        w.member_ptr[k + 1] += w.member_ptr[k];
+    }
+    w.members.clear();
+    w.members.resize(w.member_ptr[nc], 0);
+    w.marker.clear();
+    w.marker.resize(nc + 1, 0); // fill position
+    for (i, &g) in agg.iter().enumerate() {
+        if g != NONE {
+            let p = &mut w.marker[g as usize];
+            w.members[w.member_ptr[g as usize] + *p as usize] = i as u32;
+            *p += 1;
+        }
+    }
+    // Dense accumulator over the coarse columns (slot `nc` collects the excluded ones);
+    // `marker[c] == ci` once column `c` is listed for coarse row `ci`. No branches per
+    // entry; each coarse entry is summed in the order of the fine entries.
+    w.marker.fill(NONE);
+    // all zeros between uses (each slot is reset when its entry is taken), so only new
+    // slots are initialised
+    if w.acc.len() < 4 * (nc + 1) {
+        w.acc.resize(4 * (nc + 1), 0.0);
+    }
+    let dummy = nc as u32;
+    out.clear(nc);
+    for ci in 0..nc {
+        let members = &w.members[w.member_ptr[ci]..w.member_ptr[ci + 1]];
+        let bound: usize = members
+            .iter()
+            .map(|&i| a.ptr[i as usize + 1] - a.ptr[i as usize])
+            .sum::<usize>()
+            + 1;
+        if w.row_col.len() < bound {
+            w.row_col.resize(bound, 0);
+        }
+        let mut len = 0usize;
+        let mut d = 0.0;
+        let ci32 = ci as u32;
+        for &i in members {
+            let i = i as usize;
+            d += a.diag[i];
+            let (s, e) = (a.ptr[i], a.ptr[i + 1]);
+            // four accumulator lanes per coarse column (entry k to lane k mod 4), so that
+            // consecutive fine entries of the same aggregate do not wait on each other
+            for (k, (&c, &v)) in a.col[s..e].iter().zip(&a.val[s..e]).enumerate() {
+                let cj = agg[c as usize].min(dummy);
+                let new = w.marker[cj as usize] != ci32;
+                w.marker[cj as usize] = ci32;
+                w.row_col[len] = cj;
+                len += new as usize;
+                w.acc[4 * cj as usize + (k & 3)] += v;
+            }
+        }
+        let acc = &mut w.acc;
+        let mut take = |c: u32| -> f64 {
+            let l = &mut acc[4 * c as usize..4 * c as usize + 4];
+            let v = (l[0] + l[1]) + (l[2] + l[3]);
+            l.fill(0.0);
+            v
+        };
+        take(dummy);
+        let row = &w.row_col[..len];
+        for &c in row {
+            if c == ci32 {
+                d += take(c);
+            } else if c < ci32 {
+                out.col.push(c);
+                out.val.push(take(c));
+            }
+        }
+        out.mid.push(out.col.len());
+        for &c in row {
+            if c > ci32 && c != dummy {
+                out.col.push(c);
+                out.val.push(take(c));
+            }
+        }
+        out.ptr.push(out.col.len());
+        if !(d > 0.0 && d.is_finite()) {
+            w.acc.fill(0.0);
+            return false;
+        }
+        out.diag.push(d);
+        out.inv_diag.push(1.0 / d);
+    }
+    true
+}
+
+/// Dense Cholesky factor of the coarsest matrix (row-major lower triangle).
+#[derive(Clone, Debug, Default)]
+struct DenseCholesky {
+    n: usize,
+    l: Vec<f64>,
+    /// Pivots replaced in the last factorisation.
+    pivot_fixes: usize,
+}
+
+impl DenseCholesky {
+    fn factor(&mut self, m: &LevelMat) -> bool {
+        let n = m.n;
+        self.n = n;
+        self.pivot_fixes = 0;
+        self.l.clear();
+        self.l.resize(n * n, 0.0);
+        for i in 0..n {
+            self.l[i * n + i] = m.diag[i];
+            for k in m.ptr[i]..m.mid[i] {
+                self.l[i * n + m.col[k] as usize] = m.val[k];
+            }
+        }
+        let l = &mut self.l;
+        for i in 0..n {
+            for j in 0..=i {
+                let (ri, rj) = (i * n, j * n);
+                let mut s = l[ri + j];
+                for k in 0..j {
+                    s -= l[ri + k] * l[rj + k];
+                }
+                if i == j {
+                    if !s.is_finite() {
+                        return false;
+                    }
+                    // A (near-)zero pivot: a singular coarse matrix (e.g. a fluid region
+                    // without a Dirichlet particle and no compressibility). Replace it by
+                    // the diagonal (Kershaw's fix, as in IC(0)): the coarse solve is then
+                    // approximate but the preconditioner stays positive definite.
+                    let aii = m.diag[i];
+                    if s <= 1e-12 * aii {
+                        s = aii;
+                        self.pivot_fixes += 1;
+                    }
+                    l[ri + i] = s.sqrt();
+                } else {
+                    l[ri + j] = s / l[rj + j];
+                }
+            }
+        }
+        true
+    }
+
+    /// `x = A^{-1} b`.
+    fn solve(&self, b: &[f64], x: &mut [f64]) {
+        let (n, l) = (self.n, &self.l);
+        for i in 0..n {
+            let row = &l[i * n..i * n + i];
+            let s: f64 = row.iter().zip(&x[..i]).map(|(a, b)| a * b).sum();
+            x[i] = (b[i] - s) / l[i * n + i];
+        }
+        for i in (0..n).rev() {
+            let xi = x[i] / l[i * n + i];
+            x[i] = xi;
+            for k in 0..i {
+                x[k] -= l[i * n + k] * xi;
+            }
+        }
+    }
+}
+
+/// Vectors of one coarse level.
+#[derive(Clone, Debug, Default)]
+struct Work {
+    b: Vec<f64>,
+    x: Vec<f64>,
+    r: Vec<f64>,
+    s: Vec<f64>,
+    y: Vec<f64>,
+}
+
+/// Aggregation AMG preconditioner (see the module docs); storage reused across setups.
+#[derive(Clone, Debug, Default)]
+pub struct Amg {
+    pub params: AmgParams,
+    /// `mats[0..levels]` (the last one is the coarsest, factored densely).
+    mats: Vec<LevelMat>,
+    /// `aggs[l]` maps level `l` to level `l + 1`.
+    aggs: Vec<Vec<u32>>,
+    levels: usize,
+    coarse: DenseCholesky,
+    /// `work[l]` holds level `l + 1`'s vectors.
+    work: Vec<Work>,
+    /// Fine-level residual.
+    r0: Vec<f64>,
+    tmp_mat: LevelMat,
+    tmp_mat2: LevelMat,
+    tmp_agg: Vec<u32>,
+    tmp_agg0: Vec<u32>,
+    tmp_agg2: Vec<u32>,
+    gw: GalerkinWork,
+}
+
+impl Amg {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn with_params(params: AmgParams) -> Self {
+        Self {
+            params,
+            ..Self::default()
+        }
+    }
+
+    /// Pivots of the coarsest level's dense Cholesky replaced in the last setup (a
+    /// singular coarse matrix).
+    pub fn coarse_pivot_fixes(&self) -> usize {
+        self.coarse.pivot_fixes
+    }
+
+    /// Number of levels of the last setup (1: the matrix itself is factored densely).
+    pub fn levels(&self) -> usize {
+        self.levels
+    }
+
+    /// Unknowns per level of the last setup.
+    pub fn level_sizes(&self) -> Vec<usize> {
+        self.mats[..self.levels].iter().map(|m| m.n).collect()
+    }
+
+    /// Operator complexity: stored entries of all levels over those of the fine matrix.
+    pub fn operator_complexity(&self) -> f64 {
+        let all: usize = self.mats[..self.levels].iter().map(LevelMat::nnz).sum();
+        all as f64 / self.mats[0].nnz().max(1) as f64
+    }
+
+    /// Builds the hierarchy for `a`. `false` if a diagonal entry is missing or not
+    /// positive, a coarse matrix is not positive definite, or `n` does not fit in `u32`.
+    pub fn setup(&mut self, a: &CsrMatrix) -> bool {
+        if a.n >= UNSET as usize {
+            return false;
+        }
+        let p = self.params;
+        if self.mats.is_empty() {
+            self.mats.push(LevelMat::default());
+        }
+        // level 0: copied, and with greedy aggregation aggregated in the same pass
+        let fused = p.passes == 0 && a.n > p.max_coarse.max(1);
+        let nc0 = if fused {
+            let agg = &mut self.tmp_agg0;
+            self.mats[0].copy_and_aggregate(a, Some((p.theta, p.dd, p.agg_size, agg)))
+        } else {
+            self.mats[0].copy_and_aggregate(a, None)
+        };
+        let Some(nc0) = nc0 else {
+            return false;
+        };
+        let mut l = 0;
+        loop {
+            let n = self.mats[l].n;
+            if n <= p.max_coarse.max(1) {
+                break;
+            }
+            // matching passes: tmp_agg = their composition, tmp_mat = the pass's coarse matrix
+            let passes = p.passes.max(1);
+            let greedy_pass = p.passes == 0;
+            let mut nc = n;
+            let mut ok = true;
+            if self.mats.len() <= l + 1 {
+                self.mats.push(LevelMat::default());
+            }
+            for pass in 0..passes {
+                let last = pass + 1 == passes;
+                let mut dst = if last {
+                    std::mem::take(&mut self.mats[l + 1])
+                } else {
+                    std::mem::take(&mut self.tmp_mat2)
+                };
+                let src = if pass == 0 {
+                    &self.mats[l]
+                } else {
+                    &self.tmp_mat
+                };
+                nc = if greedy_pass && l == 0 && fused {
+                    std::mem::swap(&mut self.tmp_agg2, &mut self.tmp_agg0);
+                    nc0
+                } else if greedy_pass {
+                    greedy(src, p.theta, p.dd, p.agg_size, &mut self.tmp_agg2)
+                } else {
+                    pair(src, p.theta, p.dd, &mut self.tmp_agg2)
+                };
+                ok = galerkin(src, &self.tmp_agg2, nc, &mut self.gw, &mut dst);
+                if pass == 0 {
+                    std::mem::swap(&mut self.tmp_agg, &mut self.tmp_agg2);
+                } else {
+                    for g in self.tmp_agg.iter_mut() {
+                        if *g != NONE {
+                            *g = self.tmp_agg2[*g as usize];
+                        }
+                    }
+                }
+                if last {
+                    self.mats[l + 1] = dst;
+                } else {
+                    self.tmp_mat2 = dst;
+                    std::mem::swap(&mut self.tmp_mat, &mut self.tmp_mat2);
+                }
+                if !ok {
+                    break;
+                }
+            }
+            if !ok {
+                return false;
+            }
+            if self.aggs.len() <= l {
+                self.aggs.push(Vec::new());
+            }
+            std::mem::swap(&mut self.aggs[l], &mut self.tmp_agg);
+            if nc as f64 > 0.9 * n as f64 && n <= 2 * p.max_coarse.max(1) {
+                // coarsening stalls on a small level: factor it densely
+                break;
+            }
+            if nc as f64 > 0.9 * n as f64 {
+                // stalls on a large one: no coarse grid below (Gauss-Seidel only)
+                self.aggs[l].fill(NONE);
+                self.mats[l + 1].clear(0);
+                l += 1;
+                break;
+            }
+            l += 1;
+        }
+        self.levels = l + 1;
+        if !self.coarse.factor(&self.mats[l]) {
+            return false;
+        }
+        if self.work.len() < l {
+            self.work.resize_with(l, Work::default);
+        }
+        for (w, m) in self.work.iter_mut().zip(&self.mats[1..=l]) {
+            for v in [&mut w.b, &mut w.x, &mut w.r, &mut w.s, &mut w.y] {
+                v.clear();
+                v.resize(m.n, 0.0);
+            }
+        }
+        self.r0.clear();
+        self.r0.resize(a.n, 0.0);
+        true
+    }
+
+    /// `z = B r`, one multigrid cycle from zero.
+    pub fn apply(&mut self, r: &[f64], z: &mut [f64]) {
+        let nl = self.levels;
+        assert_eq!(r.len(), self.mats[0].n);
+        assert_eq!(z.len(), r.len());
+        let p = self.params;
+        cycle(
+            &self.mats[..nl],
+            &self.aggs[..nl - 1],
+            &self.coarse,
+            &mut self.work[..nl - 1],
+            p,
+            r,
+            z,
+            &mut self.r0,
+        );
+    }
+}
+
+/// `x = B_l b` on the level `mats[0]` (coarser levels follow), `r` its scratch residual.
+#[allow(clippy::too_many_arguments)]
+fn cycle(
+    mats: &[LevelMat],
+    aggs: &[Vec<u32>],
+    coarse: &DenseCholesky,
+    work: &mut [Work],
+    p: AmgParams,
+    b: &[f64],
+    x: &mut [f64],
+    r: &mut [f64],
+) {
+    let m = &mats[0];
+    if mats.len() == 1 {
+        coarse.solve(b, x);
+        return;
+    }
+    let agg = &aggs[0];
+    // pre-smoothing and residual
+    m.forward_from_zero(b, x, r);
+    if p.sweeps > 1 {
+        for _ in 1..p.sweeps {
+            m.forward(b, x);
+        }
+        m.residual(b, x, r);
+    }
+    let (w, rest) = work
+        .split_first_mut()
+        .expect("a work level per coarse level");
+    let Work {
+        b: wb,
+        x: wx,
+        r: wr,
+        s: ws,
+        y: wy,
+    } = w;
+    wb.fill(0.0);
+    for (&g, &ri) in agg.iter().zip(r.iter()) {
+        if g != NONE {
+            wb[g as usize] += ri;
+        }
+    }
+    cycle(&mats[1..], &aggs[1..], coarse, rest, p, wb, wx, wr);
+    if p.cycle >= 2 && mats.len() > 2 {
+        mats[1].residual(wb, wx, ws);
+        cycle(&mats[1..], &aggs[1..], coarse, rest, p, ws, wy, wr);
+        for (xi, yi) in wx.iter_mut().zip(wy.iter()) {
+            *xi += yi;
+        }
+    }
+    for (xi, &g) in x.iter_mut().zip(agg) {
+        if g != NONE {
+            *xi += wx[g as usize];
+        }
+    }
+    for _ in 0..p.sweeps {
+        m.backward(b, x);
+    }
+}
+
+#[cfg(test)]
+mod profile {
+    use super::*;
+    use crate::linsolve::testgen::mps_lattice_n;
+    use std::time::Instant;
+
+    fn ms<T>(f: impl FnMut() -> T) -> f64 {
+        let mut f = f;
+        f();
+        let mut ts: Vec<f64> = (0..5)
+            .map(|_| {
+                let t = Instant::now();
+                std::hint::black_box(f());
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        ts.sort_by(f64::total_cmp);
+        ts[2]
+    }
+
+    /// `cargo test --release --no-default-features --lib amg_profile -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn amg_profile() {
+        for (dim, n) in [(2, 40_000), (3, 20_000)] {
+            let s = mps_lattice_n(dim, n, 1e-3, 42);
+            let a = &s.a;
+            let mut y = vec![0.0; a.n];
+            let t_spmv = ms(|| a.mul_vec(&s.b, &mut y));
+            let mut m0 = LevelMat::default();
+            let t_copy = ms(|| m0.copy_from(a));
+            let mut agg = Vec::new();
+            let t_pair = ms(|| pair(&m0, 0.25, 5.0, &mut agg));
+            let nc = pair(&m0, 0.25, 5.0, &mut agg);
+            let mut gw = GalerkinWork::default();
+            let mut m1 = LevelMat::default();
+            let t_gal = ms(|| galerkin(&m0, &agg, nc, &mut gw, &mut m1));
+            let mut agg2 = Vec::new();
+            let t_pair2 = ms(|| pair(&m1, 0.25, 5.0, &mut agg2));
+            let nc2 = pair(&m1, 0.25, 5.0, &mut agg2);
+            let mut m2 = LevelMat::default();
+            let t_gal2 = ms(|| galerkin(&m1, &agg2, nc2, &mut gw, &mut m2));
+            let mut amg = Amg::new();
+            let t_setup = ms(|| amg.setup(a));
+            let mut z = vec![0.0; a.n];
+            let t_apply = ms(|| amg.apply(&s.b, &mut z));
+            let mut r = vec![0.0; a.n];
+            let t_fwd0 = ms(|| m0.forward_from_zero(&s.b, &mut z, &mut r));
+            let t_bwd = ms(|| m0.backward(&s.b, &mut z));
+            let z0 = z.clone();
+            let t_bwd2 = ms(|| {
+                z.copy_from_slice(&z0);
+                m0.backward(&s.b, &mut z)
+            });
+            let t_bwd3 = ms(|| {
+                z.fill(0.0);
+                m0.backward(&s.b, &mut z)
+            });
+            let t_fwd = ms(|| {
+                z.fill(0.0);
+                m0.forward(&s.b, &mut z)
+            });
+            let nden = z0.iter().filter(|v| v.is_subnormal()).count();
+            eprintln!("  bwd from z0 {t_bwd2:.2}, from 0 {t_bwd3:.2}, fwd from 0 {t_fwd:.2}; subnormal {nden}");
+            let t_res = ms(|| m0.residual(&s.b, &z, &mut r));
+            eprintln!("  fwd0 {t_fwd0:.2} bwd {t_bwd:.2} residual {t_res:.2} ms");
+            eprintln!(
+                "{dim}D n={}: nnz/row {:.1}, A1 {} rows nnz/row {:.1}, A2 {} rows nnz/row {:.1}",
+                a.n,
+                m0.nnz() as f64 / a.n as f64,
+                m1.n,
+                m1.nnz() as f64 / m1.n as f64,
+                m2.n,
+                m2.nnz() as f64 / m2.n as f64
+            );
+            eprintln!(
+                "  spmv {t_spmv:.2} copy {t_copy:.2} pair {t_pair:.2} gal {t_gal:.2} pair2 {t_pair2:.2} gal2 {t_gal2:.2} | setup {t_setup:.2} apply {t_apply:.2} ms; levels {:?}",
+                amg.level_sizes()
+            );
+        }
+    }
+}
