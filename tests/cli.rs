@@ -351,11 +351,22 @@ fn collision_and_wall_motion_cost_nothing_when_off() {
     assert!(s["wall_updates"]["updates"].as_u64().is_some());
 }
 
-/// Every case runs (a few steps) with `imps run`.
+/// Every case runs (a few steps) with `imps run`; the million-particle benchmark at the
+/// spacing and step of `cases/dam_break_3d.toml` (7,200 particles: at its own size the
+/// precomputation and three steps take minutes and 8 GB).
 #[test]
 fn every_case_runs() {
     for p in case_files() {
-        let o = imps(&["run", p.to_str().unwrap(), "--steps", "3", "-q"]);
+        let mut args = vec!["run", p.to_str().unwrap(), "--steps", "3", "-q"];
+        if p.ends_with("dam_break_3d_1m.toml") {
+            args.extend([
+                "--set",
+                "numerics.spacing=0.0073",
+                "--set",
+                "numerics.dt=4e-4",
+            ]);
+        }
+        let o = imps(&args);
         assert!(
             o.status.success(),
             "{}: {}",
