@@ -36,7 +36,7 @@
 //! with sums in a fixed order, so the preconditioner (and the PCG result) is bit-identical
 //! for any number of rayon threads; the PCG's own kernels stay parallel.
 
-use super::csr::CsrMatrix;
+use super::csr::{row_dot, CsrMatrix};
 
 /// Not in any aggregate (excluded from the coarse grid).
 const NONE: u32 = u32::MAX;
@@ -204,7 +204,7 @@ impl LevelMat {
         for i in 0..self.n {
             let (s, m) = (self.ptr[i], self.mid[i]);
             let (cs, vs) = (&self.col[s..m], &self.val[s..m]);
-            let xi = (b[i] - sparse_dot(cs, vs, x)) * self.inv_diag[i];
+            let xi = (b[i] - row_dot(cs, vs, x)) * self.inv_diag[i];
             x[i] = xi;
             // r_k = -sum_{j > k} a_kj x_j, accumulated from row i's lower part by symmetry
             for (&c, &v) in cs.iter().zip(vs) {
@@ -218,7 +218,7 @@ impl LevelMat {
         assert!(x.len() == self.n && b.len() == self.n);
         for i in 0..self.n {
             let (s, e) = (self.ptr[i], self.ptr[i + 1]);
-            x[i] = (b[i] - sparse_dot(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
+            x[i] = (b[i] - row_dot(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
         }
     }
 
@@ -238,39 +238,17 @@ impl LevelMat {
         assert!(x.len() == self.n && b.len() == self.n && r.len() == self.n);
         for i in 0..self.n {
             let (s, e) = (self.ptr[i], self.ptr[i + 1]);
-            r[i] = b[i] - self.diag[i] * x[i] - sparse_dot(&self.col[s..e], &self.val[s..e], x);
+            r[i] = b[i] - self.diag[i] * x[i] - row_dot(&self.col[s..e], &self.val[s..e], x);
         }
     }
 }
 
-/// `sum_k vals[k] x[cols[k]]`, 4 accumulators in a fixed order.
+/// `sum_k vals[k] x[cols[k]]` (as `csr::row_dot`, 4 accumulators) reading the entries from
+/// the last one down.
 ///
 /// Every level's columns are below its dimension (checked in [`LevelMat::copy_from`],
 /// by construction in [`galerkin`]), and the sweeps assert `x.len() == n`, so the
 /// gathers skip the bounds checks.
-#[inline(always)]
-fn sparse_dot(cols: &[u32], vals: &[f64], x: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 4];
-    let mut cc = cols.chunks_exact(4);
-    let mut vc = vals.chunks_exact(4);
-    let g = |c: u32| -> f64 {
-        debug_assert!((c as usize) < x.len());
-        // SAFETY: see above: `c < n == x.len()`.
-        unsafe { *x.get_unchecked(c as usize) }
-    };
-    for (c, v) in (&mut cc).zip(&mut vc) {
-        acc[0] += v[0] * g(c[0]);
-        acc[1] += v[1] * g(c[1]);
-        acc[2] += v[2] * g(c[2]);
-        acc[3] += v[3] * g(c[3]);
-    }
-    for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
-        acc[0] += v * g(c);
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3])
-}
-
-/// [`sparse_dot`] reading the entries from the last one down.
 #[inline(always)]
 fn sparse_dot_rev(cols: &[u32], vals: &[f64], x: &[f64]) -> f64 {
     let mut acc = [0.0f64; 4];
@@ -278,7 +256,7 @@ fn sparse_dot_rev(cols: &[u32], vals: &[f64], x: &[f64]) -> f64 {
     let mut vc = vals.rchunks_exact(4);
     let g = |c: u32| -> f64 {
         debug_assert!((c as usize) < x.len());
-        // SAFETY: as in `sparse_dot`.
+        // SAFETY: see above: `c < n == x.len()`.
         unsafe { *x.get_unchecked(c as usize) }
     };
     for (c, v) in (&mut cc).zip(&mut vc) {

@@ -221,7 +221,7 @@ impl CsrMatrix {
 
 /// Sparse row dot product `sum_k val[k] * x[col[k]]` over one row, 4 accumulators.
 #[inline(always)]
-fn row_dot<C: ColIdx>(cols: &[C], vals: &[f64], x: &[f64]) -> f64 {
+pub(crate) fn row_dot<C: ColIdx>(cols: &[C], vals: &[f64], x: &[f64]) -> f64 {
     let mut acc = [0.0f64; 4];
     let mut cc = cols.chunks_exact(4);
     let mut vc = vals.chunks_exact(4);

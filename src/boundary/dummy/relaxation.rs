@@ -82,11 +82,16 @@ fn repulsion<const D: usize>(
         if r2 < h * h {
             let r = r2.sqrt();
             if r > tiny && keep(j) {
-                acc += e * ((1.0 - r / h).powi(2) / r);
+                acc += e * push_weight(r, h);
             }
         }
     }
     acc
+}
+
+/// The repulsion kernel `(1 - r/h)^2 / r` (times the offset `x_i - x_j`: the module docs).
+fn push_weight(r: f64, h: f64) -> f64 {
+    (1.0 - r / h).powi(2) / r
 }
 
 /// The ghosts' repulsion at `x` (every ghost within `h`).
@@ -101,7 +106,7 @@ fn ghost_repulsion<const D: usize>(
     grid.for_each_within(ghosts, x, h, |j, d2| {
         let r = d2.sqrt();
         if r > tiny {
-            acc += (x - ghosts[j]) * ((1.0 - r / h).powi(2) / r);
+            acc += (x - ghosts[j]) * push_weight(r, h);
         }
     });
     acc
