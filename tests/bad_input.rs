@@ -37,6 +37,7 @@ const KEYS: &[&str] = &[
     "wall.model",
     "wall.distance",
     "wall.max_step_displacement",
+    "wall.max_step_retreat",
     "wall.params.radius",
     "wall.params.radius.value",
     "wall.params.radius.min",

@@ -235,11 +235,11 @@ fn free_running_frames_and_parameter_change() {
     assert!(error_reason(&errors).contains("--lockstep"));
 
     let t_put = Instant::now();
-    put(&s, "imps/free/param/radius".into(), "0.152");
+    put(&s, "imps/free/param/radius".into(), "0.148");
     let (mut latency, mut seen) = (None, 0);
     while seen < 3 {
         let f = recv(&frames);
-        if meta(&f)["params"]["radius"] == 0.152 {
+        if meta(&f)["params"]["radius"] == 0.148 {
             latency.get_or_insert(t_put.elapsed());
             seen += 1;
             let pc = decode_point_cloud(&f.payload().to_bytes()).unwrap();
@@ -252,11 +252,12 @@ fn free_running_frames_and_parameter_change() {
     );
     let st = loop {
         let st = json_of(&recv(&stats));
-        if st["params"]["radius"] == 0.152 {
+        if st["params"]["radius"] == 0.148 {
             break st;
         }
     };
-    // 0.002 m is 0.2 l: four parts of the 0.05 l step limit, the last one completes it.
+    // 0.002 m into the fluid is 0.2 l: four parts of the 0.05 l step limit, the last one
+    // completes it.
     let w = &st["wall_updates"];
     assert_eq!(w["updates"], 4, "{st}");
     assert_eq!(w["limited_steps"], 3, "{st}");
@@ -310,7 +311,7 @@ fn free_running_frames_and_parameter_change() {
     );
     // The params query answers the new value and the range.
     let q = query(&s, "imps/free/params".into(), "").unwrap();
-    assert_eq!(q["radius"]["value"], 0.152);
+    assert_eq!(q["radius"]["value"], 0.148);
     assert_eq!(q["radius"]["min"], 0.05);
     assert_eq!(q["radius"]["max"], 2.0);
     s.close().wait().unwrap();
@@ -341,12 +342,12 @@ fn lockstep_advances_exactly_n_steps() {
     let r = query(&s, "imps/lock/step".into(), "10").unwrap();
     assert_eq!(r["step"], 16, "{r}");
     // A put advances too (no reply), and a parameter put waits for the next step.
-    put(&s, "imps/lock/param/radius".into(), "0.152");
+    put(&s, "imps/lock/param/radius".into(), "0.148");
     put(&s, "imps/lock/step".into(), "4");
     let r = query(&s, "imps/lock/step".into(), "1").unwrap();
     assert_eq!(r["step"], 21, "{r}");
-    assert_eq!(r["stats"]["params"]["radius"], 0.152);
-    // In four steps of the 0.05 l step limit (0.2 l).
+    assert_eq!(r["stats"]["params"]["radius"], 0.148);
+    // In four steps of the 0.05 l step limit (0.2 l into the fluid).
     assert_eq!(r["stats"]["wall_updates"]["updates"], 4);
     let steps: Vec<u64> = frames
         .try_iter()

@@ -4,7 +4,8 @@
 //! the particles ahead of the wall instead of overtaking them. Without the limit (and
 //! without the step guard, whose retries with a smaller dt rescue some of them) the same
 //! jumps diverge within a few steps, which each test checks too, so it would catch a
-//! limit that stopped working.
+//! limit that stopped working. A retreat has its own limit, `wall.max_step_retreat`
+//! (0.25 l by default).
 
 use imps::run::{RunError, Runner};
 use imps::scene::Scene;
@@ -91,23 +92,29 @@ fn check(name: &str, j: &Jumped, target: f64, parts: usize, limit: f64, v_max: f
     assert!(j.max_speed < v_max, "{name}: max speed {} m/s", j.max_speed);
 }
 
+const CIRCLE: &str = "cases/hydrostatic_circle.toml";
+
+/// The paper's circle with `model` (300 relaxation iterations for the corrected one).
+fn circle(model: &str) -> Scene {
+    scene(
+        CIRCLE,
+        &[
+            ("wall.model", model),
+            ("wall.correction.surface_iterations", "300"),
+            ("wall.correction.volume_iterations", "300"),
+        ],
+    )
+}
+
 /// The paper's circle, settled for 300 steps: the radius jumps from 0.4 to 0.39 (one l
 /// into the fluid) in one put; both wall models run on for 200 steps with every particle
 /// inside, the wall reaching 0.39 in 20 parts of 0.05 l.
 #[test]
 fn a_radius_jump_of_one_spacing_into_the_fluid_runs_on() {
-    let case = "cases/hydrostatic_circle.toml";
     // sqrt(2 g H) for H = 0.4 m.
     let v_fall = (2.0 * 9.81 * 0.4f64).sqrt();
     for model in ["flat", "corrected"] {
-        let sc = scene(
-            case,
-            &[
-                ("wall.model", model),
-                ("wall.correction.surface_iterations", "300"),
-                ("wall.correction.volume_iterations", "300"),
-            ],
-        );
+        let sc = circle(model);
         let j = jump(&sc, "radius", 0.39, 300, 200);
         check(
             &format!("circle {model}"),
@@ -119,7 +126,64 @@ fn a_radius_jump_of_one_spacing_into_the_fluid_runs_on() {
         );
     }
     // The same put applied at once diverges (without the step guard, which retries).
-    unlimited_jump_diverges(case, &[("wall.model", "flat")], "radius", 0.39);
+    unlimited_jump_diverges(CIRCLE, &[("wall.model", "flat")], "radius", 0.39);
+}
+
+/// A retreat (the wall moving away from the fluid) overtakes no particle, so it has its
+/// own, larger limit, `wall.max_step_retreat` (0.25 l): on the paper's circle settled for
+/// 300 steps, a `radius` step from 0.4 to 0.402 (0.2 l, issue 14's controller change) is
+/// taken in the next step, and one from 0.4 to 0.41 (1 l) in 4 parts, after which the
+/// fluid falls after the wall and both models run on (the step guard catches the fall's
+/// impact, as it would a real one). Would catch a retreat held to the approach limit
+/// (0.05 l: 4 and 20 parts) or not limited at all (1 part).
+#[test]
+fn a_retreat_is_taken_at_its_own_larger_limit() {
+    let v_fall = (2.0 * 9.81 * 0.4f64).sqrt();
+    for model in ["flat", "corrected"] {
+        let sc = circle(model);
+        let small = jump(&sc, "radius", 0.402, 300, 30);
+        check(
+            &format!("circle {model} +0.2 l"),
+            &small,
+            0.402,
+            1,
+            0.002,
+            v_fall,
+        );
+        let large = jump(&sc, "radius", 0.41, 300, 200);
+        check(
+            &format!("circle {model} +1 l"),
+            &large,
+            0.41,
+            4,
+            0.0025,
+            v_fall,
+        );
+    }
+}
+
+/// A front end that applies the queued changes at a step boundary before stepping
+/// (`imps serve` does, to reject what the wall refuses) moves the wall by one part of a
+/// limited change per step, not two: the step does not apply them again.
+#[test]
+fn applying_the_changes_before_the_step_moves_the_wall_once() {
+    let sc = scene(CIRCLE, &[("wall.model", "flat")]);
+    let mut runner = Runner::<2>::new(&sc).unwrap();
+    runner.run_steps(5).unwrap();
+    // 0.4 -> 0.398: 0.2 l into the fluid, 4 parts of 0.05 l (0.0005 m).
+    runner.set_params(&[("radius".to_string(), 0.398)]).unwrap();
+    let radius = |r: &Runner<2>| r.simulation().wall().params().get("radius").unwrap();
+    for k in 1..=4 {
+        runner.apply_pending().unwrap();
+        runner.step().unwrap();
+        let want = 0.4 - 0.0005 * k as f64;
+        assert!(
+            (radius(&runner) - want).abs() < 2e-5,
+            "after {k} steps the wall is at {}, not {want}",
+            radius(&runner)
+        );
+    }
+    assert_eq!(runner.wall_stats().limited_steps, 3);
 }
 
 /// The piston tank (l = 5 mm), settled for 300 steps without its schedule: the piston

@@ -193,6 +193,7 @@ fn circle(dr: f64, seed: u64, how: Grid) -> Runner<2> {
             r#"["gravity", "collision", "compressibility", "moving_wall"]"#,
         ),
         ("wall.max_step_displacement", "100"),
+        ("wall.max_step_retreat", "100"),
         ("wall.correction.refresh", mode),
         ("wall.correction.refresh_dummies", "follow"),
         ("wall.correction.seed", &seed),

@@ -9,9 +9,12 @@ the frame was computed with), and oscillates a wall parameter: it puts a new val
 `imps/<NAME>/param/<PARAM>` once the previous one shows in a frame, moving it between the
 value at the start and that plus `--amplitude` (the k-th put is
 `v0 + A (1 - cos(2 pi k / period)) / 2`; a negative amplitude moves it the other way). It
-measures the latency from each put to the first frame that reflects it, and keeps up with
-a fast server by decoding only the newest frame. With `--check-errors` it first puts a
-malformed value and expects the rejection on `imps/<NAME>/error`.
+measures the latency from each put to the arrival of the first frame that reflects it
+(every frame's attachment is read for that), and keeps up with a fast server by decoding
+only the newest frame. The summary gives the latencies' median and largest, also
+separately for the puts that raise the parameter and those that lower it. With
+`--check-errors` it first puts a malformed value and expects the rejection on
+`imps/<NAME>/error`.
 
     imps serve cases/piston_tank.toml --set 'schedule=[]' --listen tcp/127.0.0.1:7447 &
     python3 tools/zenoh_controller.py --connect tcp/127.0.0.1:7447 --name piston_tank \
@@ -55,6 +58,15 @@ def decode(payload):
         fmt = "<" + SIZES[f.type]
         cols[f.name] = [struct.unpack_from(fmt, pc.data, i * stride + f.offset)[0] for i in range(n)]
     return pc, n, cols
+
+
+def median_ms(values):
+    """The median of `values` (seconds) in milliseconds, None if there are none."""
+    if not values:
+        return None
+    v = sorted(values)
+    m = len(v) // 2
+    return 1e3 * (v[m] if len(v) % 2 else 0.5 * (v[m - 1] + v[m]))
 
 
 def open_session(connect):
@@ -112,8 +124,10 @@ def main():
         reason = json.loads(errors.get(timeout=args.timeout))
         print(f"rejected as expected: {reason['reason']}", flush=True)
 
-    last_put = None  # (value, put time): the put waiting to show in a frame
+    last_put = None  # (value, put time, raised): the put waiting to show in a frame
     latencies = []
+    by_direction = {"raise": [], "lower": []}
+    previous = center
     seen = skipped = k = 0
     while seen < args.frames:
         try:
@@ -121,11 +135,20 @@ def main():
         except queue.Empty:
             print(f"error: no frame within {args.timeout} s", file=sys.stderr)
             return 1
-        # Keep up with the server: decode only the newest frame.
+        # Keep up with the server: read every waiting frame's attachment (the first frame
+        # with the put's value ends its latency), decode only the newest frame.
+        items = [item]
         while not frames.empty():
-            item = frames.get()
-            skipped += 1
-        t_recv, payload, encoding, attachment = item
+            items.append(frames.get())
+        skipped += len(items) - 1
+        reflected_at = None
+        if last_put is not None:
+            for t_recv, _, _, attachment in items:
+                value = json.loads(attachment).get("params", {}).get(args.param)
+                if t_recv >= last_put[1] and value is not None and abs(value - last_put[0]) <= 1e-12:
+                    reflected_at = t_recv
+                    break
+        t_recv, payload, encoding, attachment = items[-1]
         seen += 1
         pc, n, cols = decode(payload)
         meta = json.loads(attachment)
@@ -138,15 +161,17 @@ def main():
             flush=True,
         )
         if last_put is not None:
-            v, t_put = last_put
-            if t_recv < t_put or value is None or abs(value - v) > 1e-12:
+            v, t_put, raised = last_put
+            if reflected_at is None:
                 continue  # not yet: wait for the next frame
-            latencies.append(t_recv - t_put)
-            print(f"reflected {args.param}={v} after {1e3 * (t_recv - t_put):.2f} ms", flush=True)
+            latencies.append(reflected_at - t_put)
+            by_direction["raise" if raised else "lower"].append(reflected_at - t_put)
+            print(f"reflected {args.param}={v} after {1e3 * (reflected_at - t_put):.2f} ms", flush=True)
+            previous = v
         # The previous value shows in the frames: move the wall on.
         k += 1
         v = round(center + args.amplitude * (1 - math.cos(2 * math.pi * k / args.period)) / 2, 9)
-        last_put = (v, time.monotonic())
+        last_put = (v, time.monotonic(), v > previous)
         session.put(key, repr(v))
 
     while not errors.empty():
@@ -157,7 +182,10 @@ def main():
         "puts": k,
         "reflected": len(latencies),
         "latency_ms_mean": 1e3 * sum(latencies) / len(latencies) if latencies else None,
+        "latency_ms_median": median_ms(latencies),
         "latency_ms_max": 1e3 * max(latencies) if latencies else None,
+        "latency_ms_median_raise": median_ms(by_direction["raise"]),
+        "latency_ms_median_lower": median_ms(by_direction["lower"]),
         "last_stats_step": stats.get("step"),
         "recomputes": stats.get("wall_updates", {}).get("recomputes"),
     }

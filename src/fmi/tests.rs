@@ -133,14 +133,15 @@ fn values_are_checked_and_phases_kept() {
     assert_eq!(stepped.substeps, 5);
     assert_eq!(inst.get(param, Type::Float64).unwrap(), 0.41);
     // A change while stepping reaches the wall from the next doStep on, at most 0.05 l per
-    // step (`wall.max_step_displacement`): 0.01 m is 0.5 l at l = 0.02, ten steps.
-    inst.set(param, Type::Float64, 0.42).unwrap();
+    // step into the fluid (`wall.max_step_displacement`): 0.01 m is 0.5 l at l = 0.02,
+    // ten steps.
+    inst.set(param, Type::Float64, 0.40).unwrap();
     assert_eq!(inst.wall_value("radius"), Some(0.41));
     inst.do_step(0.01, 0.01).unwrap();
     let r = inst.wall_value("radius").unwrap();
-    assert!((r - 0.415).abs() < 1e-6, "after 5 steps the wall is at {r}");
+    assert!((r - 0.405).abs() < 1e-6, "after 5 steps the wall is at {r}");
     inst.do_step(0.02, 0.01).unwrap();
-    assert_eq!(inst.wall_value("radius"), Some(0.42));
+    assert_eq!(inst.wall_value("radius"), Some(0.40));
     let fy = inst.get(force, Type::Float64).unwrap();
     assert!(fy.is_finite());
     inst.terminate().unwrap();

@@ -117,5 +117,5 @@ pub(super) fn driver<const D: usize>(
         setup.refresh,
         dummies,
     )
-    .with_max_step(setup.max_step_displacement)
+    .with_max_step(setup.max_step_displacement, setup.max_step_retreat)
 }

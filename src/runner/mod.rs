@@ -111,6 +111,10 @@ pub struct Runner<const D: usize> {
     precompute: Option<PrecomputeSummary>,
     /// Validated changes waiting for the next step boundary.
     pending: Vec<(String, f64)>,
+    /// [`Runner::apply_pending`] ran at this step boundary already (a front end that
+    /// applies the changes before stepping, to reject what the wall refuses): the step
+    /// does not apply them again, which would move the wall twice its step limit.
+    boundary_applied: bool,
     params_applied: usize,
     last_update: Option<WallUpdate>,
     last_frame_step: Option<usize>,
@@ -215,6 +219,7 @@ impl<const D: usize> Runner<D> {
             interval: setup.output.interval,
             precompute,
             pending: Vec::new(),
+            boundary_applied: false,
             params_applied: 0,
             last_update: None,
             last_frame_step: None,
@@ -355,6 +360,7 @@ impl<const D: usize> Runner<D> {
             .restore_refresh(refresh, self.sim.wall(), self.sim.correction_arc())
             .map_err(RunError::Wall)?;
         self.pending.clear();
+        self.boundary_applied = false;
         self.ended = None;
         self.failure = None;
         self.last_frame_step = None;
@@ -426,9 +432,13 @@ impl<const D: usize> Runner<D> {
     }
 
     /// Apply the queued changes and then the schedule now, at this step boundary (the
-    /// first thing [`Runner::step`] does). Returns the last update made, if any.
+    /// first thing [`Runner::step`] does). Returns the last update made, if any. Once per
+    /// boundary: changes queued after it wait for the next one.
     pub fn apply_pending(&mut self) -> Result<Option<WallUpdate>, RunError> {
         self.begin()?;
+        if self.boundary_applied {
+            return Ok(None);
+        }
         let mut made = None;
         if !self.pending.is_empty() {
             // A change larger than the wall's step limit is applied in parts: the targets
@@ -465,6 +475,7 @@ impl<const D: usize> Runner<D> {
             self.wall_update(&u)?;
             made = Some(u);
         }
+        self.boundary_applied = true;
         Ok(made)
     }
 
@@ -498,6 +509,7 @@ impl<const D: usize> Runner<D> {
     fn step_unchecked(&mut self) -> Result<StepStats, RunError> {
         let t0 = Instant::now();
         self.apply_pending()?;
+        self.boundary_applied = false;
         self.driver.count_step();
         let st = self.sim.step()?;
         let secs = t0.elapsed().as_secs_f64();

@@ -43,8 +43,12 @@ pub struct Setup<const D: usize> {
     pub recompute_tolerance: f64,
     /// When a changed wall's exact `C_m` replaces the estimate.
     pub refresh: crate::wall_driver::RefreshPolicy,
-    /// The largest wall displacement of one step [m] (`wall.max_step_displacement` times l).
+    /// The largest wall displacement of one step into the fluid [m]
+    /// (`wall.max_step_displacement` times l).
     pub max_step_displacement: f64,
+    /// The largest wall displacement of one step away from the fluid [m]
+    /// (`wall.max_step_retreat` times l).
+    pub max_step_retreat: f64,
     /// The outputs the case file asks for.
     pub output: plan::OutputPlan,
 }
@@ -197,12 +201,15 @@ impl Scene {
                 ),
             ));
         }
-        let step = c.wall.max_step_displacement;
-        if !(step.is_finite() && step > 0.0) {
-            return Err(self.error_at(
-                "wall.max_step_displacement",
-                format!("must be a positive number (in l), got {step}"),
-            ));
+        for (key, step) in [
+            ("wall.max_step_displacement", c.wall.max_step_displacement),
+            ("wall.max_step_retreat", c.wall.max_step_retreat),
+        ] {
+            if !(step.is_finite() && step > 0.0) {
+                return Err(
+                    self.error_at(key, format!("must be a positive number (in l), got {step}"))
+                );
+            }
         }
         if !(c.wall.table_min_distance > 0.0 && c.wall.table_min_distance < 1.0) {
             return Err(self.error_at("wall.table_min_distance", "must lie in (0, 1)"));
@@ -440,6 +447,7 @@ impl Scene {
                     .then_some(c.wall.correction.refresh_iterations),
             },
             max_step_displacement: c.wall.max_step_displacement * l,
+            max_step_retreat: c.wall.max_step_retreat * l,
             output: plan::OutputPlan::of(self),
             settings,
             wall,

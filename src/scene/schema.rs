@@ -340,10 +340,16 @@ pub struct WallSection {
     /// Smallest distance resolved by the flat table, in `l`.
     #[serde(default = "default_table_min")]
     pub table_min_distance: f64,
-    /// The largest distance the wall may move in one step, in `l`: a larger change of its
-    /// parameters is applied over as many steps as it needs (`WallDriver::limit`).
+    /// The largest distance the wall may move into the fluid in one step, in `l`: a larger
+    /// change of its parameters is applied over as many steps as it needs
+    /// (`WallDriver::limit`).
     #[serde(default = "default_max_step_displacement")]
     pub max_step_displacement: f64,
+    /// The largest distance the wall may move away from the fluid in one step, in `l`
+    /// (nothing is overtaken by a retreating wall: the fluid follows it by falling, so the
+    /// limit is larger; `docs/method.md` "Wall jumps").
+    #[serde(default = "default_max_step_retreat")]
+    pub max_step_retreat: f64,
     /// Bounding box of the fluid domain, required when neither the wall nor the fluid
     /// regions bound it (an expression wall, for example).
     #[serde(default)]
@@ -372,6 +378,9 @@ fn default_table_min() -> f64 {
 }
 fn default_max_step_displacement() -> f64 {
     0.05
+}
+fn default_max_step_retreat() -> f64 {
+    0.25
 }
 
 /// Precomputation settings of the corrected model.

@@ -7,9 +7,11 @@
 //! (Kanetsuki & Nakata, Sec. 2.2 and 3, applied to a sub-box of the grid).
 //!
 //! A change that would move the wall by more than `wall.max_step_displacement` (in `l`)
-//! at the fluid in one step is applied in parts, one per step, each moving it at most that
-//! far ([`WallDriver::limit`]): a jump of a parameter into the fluid becomes a short
-//! motion, so particles are pushed ahead of the wall instead of being overtaken by it.
+//! into the fluid, or more than `wall.max_step_retreat` away from it, in one step is
+//! applied in parts, one per step, each within both limits ([`WallDriver::limit`]): a jump
+//! of a parameter into the fluid becomes a short motion, so particles are pushed ahead of
+//! the wall instead of being overtaken by it; a retreat, which overtakes nothing, may be
+//! faster.
 //!
 //! The exact recompute runs off the stepping thread (`refresh.rs`): a changed wall is
 //! stepped at once with an estimate of `C_m`, and the exact values replace it when the
@@ -81,6 +83,26 @@ pub struct WallUpdateStats {
     pub max_displacement: f64,
 }
 
+/// A wall displacement at the fluid [m]: the largest move into it and away from it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Shift {
+    approach: f64,
+    retreat: f64,
+}
+
+impl Shift {
+    fn max(self, o: Self) -> Self {
+        Self {
+            approach: self.approach.max(o.approach),
+            retreat: self.retreat.max(o.retreat),
+        }
+    }
+
+    fn largest(&self) -> f64 {
+        self.approach.max(self.retreat)
+    }
+}
+
 /// Which `C_m` a step used (see [`WallUpdateStats::correction`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -138,8 +160,8 @@ pub struct WallDriver<const D: usize> {
     /// `(parameter name, motion, initial value)`.
     schedule: Vec<(String, Motion, f64)>,
     recompute: Option<Recompute<D>>,
-    /// The largest wall displacement at the fluid in one step [m].
-    max_step: f64,
+    /// The largest wall displacement at the fluid in one step [m]: into it, away from it.
+    max_step: Shift,
     /// The wall is behind its schedule (a change was cut to the step limit).
     lagging: bool,
     pub stats: WallUpdateStats,
@@ -183,7 +205,10 @@ impl<const D: usize> WallDriver<D> {
         Self {
             schedule,
             recompute,
-            max_step: f64::INFINITY,
+            max_step: Shift {
+                approach: f64::INFINITY,
+                retreat: f64::INFINITY,
+            },
             lagging: false,
             stats: WallUpdateStats {
                 grid_nodes,
@@ -192,19 +217,34 @@ impl<const D: usize> WallDriver<D> {
         }
     }
 
-    /// The largest wall displacement at the fluid in one step [m] (default: no limit).
-    pub fn with_max_step(mut self, metres: f64) -> Self {
-        self.max_step = metres;
+    /// The largest wall displacement at the fluid in one step [m], into it (`approach`)
+    /// and away from it (`retreat`) (default: no limit).
+    pub fn with_max_step(mut self, approach: f64, retreat: f64) -> Self {
+        self.max_step = Shift { approach, retreat };
         self
     }
 
-    /// How far `changes` would move the wall at the fluid [m]: the largest change of the
-    /// signed wall distance over the particles within `re` of the wall now, or within
-    /// `re` of (or behind) the changed wall.
-    fn displacement(
+    /// The signed wall distance of every particle [m] (positive in front of the wall).
+    fn distances(sim: &Simulation<D, Wall<D>>, wall: &Wall<D>) -> Vec<f64> {
+        use rayon::prelude::*;
+        let s = sim.settings();
+        let (est, tol) = (s.distance, 1e-6 * s.spacing);
+        sim.particles()
+            .position
+            .par_iter()
+            .map(|x| wall_distance(wall, x, est, tol).0)
+            .collect()
+    }
+
+    /// How far `changes` would move the wall at the fluid [m], from the particles' signed
+    /// distances `old` to the wall now: the largest decrease (`approach`) and increase
+    /// (`retreat`) of the distance over the particles within `re` of the wall now, or
+    /// within `re` of (or behind) the changed wall.
+    fn shift(
         sim: &Simulation<D, Wall<D>>,
+        old: &[f64],
         changes: &[(String, f64)],
-    ) -> Result<f64, ParamError> {
+    ) -> Result<Shift, ParamError> {
         use rayon::prelude::*;
         let mut wall = sim.wall().clone();
         for (name, v) in changes {
@@ -212,42 +252,48 @@ impl<const D: usize> WallDriver<D> {
         }
         let s = sim.settings();
         let (est, tol, re) = (s.distance, 1e-6 * s.spacing, s.re);
-        let old = sim.wall();
         let d = sim
             .particles()
             .position
             .par_iter()
-            .map(|x| {
-                let (a, _) = wall_distance(old, x, est, tol);
+            .zip(old)
+            .map(|(x, &a)| {
                 let (b, _) = wall_distance(&wall, x, est, tol);
                 let near = a.abs() < re || b < re;
                 if near && a.is_finite() && b.is_finite() {
-                    (b - a).abs()
+                    Shift {
+                        approach: (a - b).max(0.0),
+                        retreat: (b - a).max(0.0),
+                    }
                 } else {
-                    0.0
+                    Shift::default()
                 }
             })
-            .reduce(|| 0.0, f64::max);
+            .reduce(Shift::default, Shift::max);
         Ok(d)
     }
 
     /// The part of `changes` to apply at this step boundary: all of it when the wall moves
-    /// at most the step limit at the fluid (`complete` is then true), else each parameter
+    /// within the step limits at the fluid (`complete` is then true), else each parameter
     /// moved from its value towards its target by the fraction that keeps the displacement
-    /// within the limit (linear in the parameters; refined twice where the wall's distance
-    /// is not linear in them). The caller keeps the targets and asks again next step.
+    /// within them (linear in the parameters; refined twice where the wall's distance is
+    /// not linear in them). The caller keeps the targets and asks again next step.
     pub fn limit(
         &mut self,
         sim: &Simulation<D, Wall<D>>,
         changes: &[(String, f64)],
     ) -> Result<(Vec<(String, f64)>, bool), ParamError> {
-        if !self.max_step.is_finite() || changes.is_empty() {
+        let lim = self.max_step;
+        if !(lim.approach.is_finite() || lim.retreat.is_finite()) || changes.is_empty() {
             return Ok((changes.to_vec(), true));
         }
-        let full = Self::displacement(sim, changes)?;
+        // The displacement as a multiple of its limit (the larger of the two).
+        let over = |d: Shift| (d.approach / lim.approach).max(d.retreat / lim.retreat);
+        let old = Self::distances(sim, sim.wall());
+        let full = Self::shift(sim, &old, changes)?;
         // (The slack: a last part computed as exactly the limit is not split again.)
-        if full <= self.max_step * (1.0 + 1e-3) {
-            self.stats.max_displacement = self.stats.max_displacement.max(full);
+        if over(full) <= 1.0 + 1e-3 {
+            self.stats.max_displacement = self.stats.max_displacement.max(full.largest());
             return Ok((changes.to_vec(), true));
         }
         let params = sim.wall().params();
@@ -260,16 +306,18 @@ impl<const D: usize> WallDriver<D> {
                 })
                 .collect()
         };
-        let (mut s, mut d) = (self.max_step / full, self.max_step);
+        let mut s = 1.0 / over(full);
+        let mut d = full;
         for _ in 0..2 {
-            d = Self::displacement(sim, &part(s))?;
-            if d <= 1.05 * self.max_step || d == 0.0 {
+            d = Self::shift(sim, &old, &part(s))?;
+            let o = over(d);
+            if o <= 1.05 || d.largest() == 0.0 {
                 break;
             }
-            s *= self.max_step / d;
+            s /= o;
         }
         self.stats.limited_steps += 1;
-        self.stats.max_displacement = self.stats.max_displacement.max(d);
+        self.stats.max_displacement = self.stats.max_displacement.max(d.largest());
         Ok((part(s), false))
     }
 
