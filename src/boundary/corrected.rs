@@ -275,6 +275,15 @@ impl<const D: usize> CorrectionGrid<D> {
         }
     }
 
+    /// Give the nodes `ids` the values (and distances) of `other`, a grid of the same
+    /// layout: what undoes an estimate written into a copy of `other`.
+    pub fn copy_nodes(&mut self, other: &Self, ids: &[usize]) {
+        for &idx in ids {
+            self.values[idx] = other.values[idx];
+            self.node_distance[idx] = other.node_distance[idx];
+        }
+    }
+
     /// Write node values computed by [`CorrectionGrid::region_values`] or [`CorrectionGrid::estimate`].
     pub fn apply(&mut self, v: &NodeValues) {
         for ((&idx, val), &s) in v.ids.iter().zip(&v.values).zip(&v.distances) {

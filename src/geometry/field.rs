@@ -25,13 +25,7 @@ pub trait ImplicitField<const D: usize>: Sync {
     /// `d = |f| / |grad f|`, `n = grad f / |grad f|` (paper Eq. 4 and Sec. 3).
     /// Where the gradient vanishes the distance is infinite and the normal zero.
     fn distance_normal(&self, x: &Vector<D>) -> (f64, Vector<D>) {
-        let (f, g) = self.eval(x);
-        let norm = g.norm();
-        if norm > 0.0 && norm.is_finite() {
-            (f.abs() / norm, g / norm)
-        } else {
-            (f64::INFINITY, Vector::<D>::zeros())
-        }
+        distance_normal_of(self.eval(x))
     }
 
     /// Project `x` onto the surface `f = 0` by Newton steps along the gradient,
@@ -50,6 +44,19 @@ pub trait ImplicitField<const D: usize>: Sync {
         tol: f64,
         max_iter: usize,
     ) -> Option<Vector<D>> {
+        self.project_with_value(x, at_x, tol, max_iter)
+            .map(|(p, _)| p)
+    }
+
+    /// [`ImplicitField::project_from`] that also returns the value and gradient at the
+    /// projected point (its last evaluation: a caller that needs them there saves one).
+    fn project_with_value(
+        &self,
+        x: &Vector<D>,
+        at_x: (f64, Vector<D>),
+        tol: f64,
+        max_iter: usize,
+    ) -> Option<(Vector<D>, (f64, Vector<D>))> {
         let mut p = *x;
         for k in 0..max_iter {
             let (f, g) = if k == 0 { at_x } else { self.eval(&p) };
@@ -58,12 +65,22 @@ pub trait ImplicitField<const D: usize>: Sync {
                 return None;
             }
             if f.abs() / g2.sqrt() < tol {
-                return Some(p);
+                return Some((p, (f, g)));
             }
             p -= g * (f / g2);
         }
         let (f, g) = if max_iter == 0 { at_x } else { self.eval(&p) };
-        (f.abs() / g.norm() < tol).then_some(p)
+        (f.abs() / g.norm() < tol).then_some((p, (f, g)))
+    }
+}
+
+/// [`ImplicitField::distance_normal`] from the value and gradient `(f, grad f)` at the point.
+pub fn distance_normal_of<const D: usize>((f, g): (f64, Vector<D>)) -> (f64, Vector<D>) {
+    let norm = g.norm();
+    if norm > 0.0 && norm.is_finite() {
+        (f.abs() / norm, g / norm)
+    } else {
+        (f64::INFINITY, Vector::<D>::zeros())
     }
 }
 

@@ -25,7 +25,7 @@ mod tests;
 
 pub use error::{GeometryError, GeometryErrorKind};
 pub use expr::{Expr, ExprError};
-pub use field::{Aabb, ImplicitField, Vector};
+pub use field::{distance_normal_of, Aabb, ImplicitField, Vector};
 pub use params::{ParamDef, ParamError, Params};
 pub use primitives::ValueGrad;
 pub use shape::{constant, resolve, SVec, Scalar, Shape};

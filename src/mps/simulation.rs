@@ -318,28 +318,38 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// since the current one. The wall's normal velocity at each particle near it,
     /// `u_n = (s_old - s_new) / interval` (signed distances `s`), enters the next step's
     /// wall collision and viscosity terms. `correction` is the grid of the moved wall.
+    /// `measured`: every particle's signed distance to the wall now and to `wall`, when
+    /// the caller has them (the wall driver's step limit measures them), else computed.
     pub fn move_wall(
         &mut self,
         wall: F,
         correction: Option<Arc<CorrectionGrid<D>>>,
         interval: f64,
+        measured: Option<(&[f64], &[f64])>,
     ) {
         let s = &self.settings;
         let (est, tol) = (s.distance, 1e-6 * s.spacing);
         let reach = self.table.re().max(s.wall_collision_distance * s.spacing);
         let (old, pos) = (&self.wall, &self.particles.position);
         let ws = &self.wall_samples;
+        let measured = measured.filter(|(a, b)| a.len() == pos.len() && b.len() == pos.len());
         let speed: Vec<f64> = pos
             .par_iter()
             .zip(ws)
-            .map(|(x, w)| {
+            .enumerate()
+            .map(|(i, (x, w))| {
                 // The sample is from the last step; a wall moving less than `reach` per
                 // step cannot reach a particle farther than `2 reach`.
                 if interval <= 0.0 || w.distance > 2.0 * reach {
                     return 0.0;
                 }
-                let (s0, _) = wall_terms::wall_distance(old, x, est, tol);
-                let (s1, _) = wall_terms::wall_distance(&wall, x, est, tol);
+                let (s0, s1) = match measured {
+                    Some((a, b)) => (a[i], b[i]),
+                    None => (
+                        wall_terms::wall_distance(old, x, est, tol).0,
+                        wall_terms::wall_distance(&wall, x, est, tol).0,
+                    ),
+                };
                 let u = (s0 - s1) / interval;
                 if u.is_finite() {
                     u

@@ -33,7 +33,7 @@ use crate::mps::{Simulation, WallModelKind};
 use crate::schedule::Motion;
 use refresh::{Done, Job, Plan, Previous};
 use serde::Serialize;
-use std::sync::Arc;
+use std::sync::{Arc, Weak};
 use std::time::Instant;
 
 /// Counters of wall updates (reported in `summary.json` and, later, the Zenoh stats).
@@ -81,6 +81,14 @@ pub struct WallUpdateStats {
     /// later steps), and the largest wall displacement at the fluid of one step [m].
     pub limited_steps: usize,
     pub max_displacement: f64,
+}
+
+/// The step limit's measurement of a change (see [`WallDriver::limit`]).
+struct Measured {
+    step: usize,
+    changes: Vec<(String, f64)>,
+    old: Vec<f64>,
+    new: Vec<f64>,
 }
 
 /// A wall displacement at the fluid [m]: the largest move into it and away from it.
@@ -142,6 +150,10 @@ struct Recompute<const D: usize> {
     dummies: Option<Previous<D>>,
     job: Option<Job<D>>,
     pool: Option<Arc<rayon::ThreadPool>>,
+    /// The grid the last estimate made from the exact grid and the nodes it wrote: the
+    /// next estimate rewrites only those in it (when the simulation hands that grid
+    /// back) instead of copying the whole exact grid again.
+    last_estimate: Option<(Weak<CorrectionGrid<D>>, Vec<usize>)>,
 }
 
 /// How a changed wall's `C_m` is refreshed (`wall.correction.refresh`, `refresh_lag`).
@@ -164,6 +176,10 @@ pub struct WallDriver<const D: usize> {
     max_step: Shift,
     /// The wall is behind its schedule (a change was cut to the step limit).
     lagging: bool,
+    /// What the step limit measured for the change it returned: the step boundary, the
+    /// change, the particles' signed distances to the wall then and after it (reused by
+    /// [`WallDriver::set_params`] for the wall's velocity).
+    measured: Option<Measured>,
     pub stats: WallUpdateStats,
 }
 
@@ -198,6 +214,7 @@ impl<const D: usize> WallDriver<D> {
                     .map(|d| (sim.wall().clone(), Arc::new(d))),
                 job: None,
                 pool: None,
+                last_estimate: None,
             }),
             _ => None,
         };
@@ -210,6 +227,7 @@ impl<const D: usize> WallDriver<D> {
                 retreat: f64::INFINITY,
             },
             lagging: false,
+            measured: None,
             stats: WallUpdateStats {
                 grid_nodes,
                 ..Default::default()
@@ -244,21 +262,18 @@ impl<const D: usize> WallDriver<D> {
         sim: &Simulation<D, Wall<D>>,
         old: &[f64],
         changes: &[(String, f64)],
-    ) -> Result<Shift, ParamError> {
+    ) -> Result<(Shift, Vec<f64>), ParamError> {
         use rayon::prelude::*;
         let mut wall = sim.wall().clone();
         for (name, v) in changes {
             wall.set_param(name, *v)?;
         }
-        let s = sim.settings();
-        let (est, tol, re) = (s.distance, 1e-6 * s.spacing, s.re);
-        let d = sim
-            .particles()
-            .position
+        let new = Self::distances(sim, &wall);
+        let re = sim.settings().re;
+        let d = new
             .par_iter()
             .zip(old)
-            .map(|(x, &a)| {
-                let (b, _) = wall_distance(&wall, x, est, tol);
+            .map(|(&b, &a)| {
                 let near = a.abs() < re || b < re;
                 if near && a.is_finite() && b.is_finite() {
                     Shift {
@@ -270,7 +285,7 @@ impl<const D: usize> WallDriver<D> {
                 }
             })
             .reduce(Shift::default, Shift::max);
-        Ok(d)
+        Ok((d, new))
     }
 
     /// The part of `changes` to apply at this step boundary: all of it when the wall moves
@@ -283,6 +298,7 @@ impl<const D: usize> WallDriver<D> {
         sim: &Simulation<D, Wall<D>>,
         changes: &[(String, f64)],
     ) -> Result<(Vec<(String, f64)>, bool), ParamError> {
+        self.measured = None;
         let lim = self.max_step;
         if !(lim.approach.is_finite() || lim.retreat.is_finite()) || changes.is_empty() {
             return Ok((changes.to_vec(), true));
@@ -290,10 +306,17 @@ impl<const D: usize> WallDriver<D> {
         // The displacement as a multiple of its limit (the larger of the two).
         let over = |d: Shift| (d.approach / lim.approach).max(d.retreat / lim.retreat);
         let old = Self::distances(sim, sim.wall());
-        let full = Self::shift(sim, &old, changes)?;
+        let (full, new) = Self::shift(sim, &old, changes)?;
+        let step = sim.step_count();
         // (The slack: a last part computed as exactly the limit is not split again.)
         if over(full) <= 1.0 + 1e-3 {
             self.stats.max_displacement = self.stats.max_displacement.max(full.largest());
+            self.measured = Some(Measured {
+                step,
+                changes: changes.to_vec(),
+                old,
+                new,
+            });
             return Ok((changes.to_vec(), true));
         }
         let params = sim.wall().params();
@@ -309,9 +332,16 @@ impl<const D: usize> WallDriver<D> {
         let mut s = 1.0 / over(full);
         let mut d = full;
         for _ in 0..2 {
-            d = Self::shift(sim, &old, &part(s))?;
+            let new;
+            (d, new) = Self::shift(sim, &old, &part(s))?;
             let o = over(d);
             if o <= 1.05 || d.largest() == 0.0 {
+                self.measured = Some(Measured {
+                    step,
+                    changes: part(s),
+                    old,
+                    new,
+                });
                 break;
             }
             s /= o;
@@ -401,7 +431,12 @@ impl<const D: usize> WallDriver<D> {
         };
         // (`C_m`'s time is `recompute_seconds`, counted by `changed`.)
         let c_secs = tc.elapsed().as_secs_f64();
-        sim.move_wall(wall, grid, interval);
+        let measured = self
+            .measured
+            .take()
+            .filter(|m| m.step == sim.step_count() && m.changes == changes);
+        let distances = measured.as_ref().map(|m| (&m.old[..], &m.new[..]));
+        sim.move_wall(wall, grid, interval, distances);
         self.stats.updates += 1;
         self.stats.update_seconds += t0.elapsed().as_secs_f64() - c_secs;
         Ok(update)
@@ -454,6 +489,7 @@ impl<const D: usize> WallDriver<D> {
             return Ok(());
         };
         rc.job = None;
+        rc.last_estimate = None;
         rc.exact = state.exact;
         rc.dummies = match state.dummies {
             Some(d) => {
@@ -504,7 +540,15 @@ impl<const D: usize> Recompute<D> {
         update: &mut WallUpdate,
     ) -> Arc<CorrectionGrid<D>> {
         let tr = Instant::now();
-        let exact = self.exact.get_or_insert(grid).clone();
+        let exact = self.exact.get_or_insert_with(|| grid.clone()).clone();
+        // The grid of the last estimate, to be rewritten in place.
+        let previous = match self.last_estimate.take() {
+            Some((w, ids)) if Weak::as_ptr(&w) == Arc::as_ptr(&grid) => Some((grid, ids)),
+            _ => {
+                drop(grid);
+                None
+            }
+        };
         let est = self.estimate(&exact, wall);
         let out = if est.ids.is_empty() && exact.flipped(wall, self.plan.estimate_band()).is_empty()
         {
@@ -518,7 +562,7 @@ impl<const D: usize> Recompute<D> {
                 .compute(wall, &exact, &region, self.dummies.as_ref());
             // (The local share released, so the grid is written in place unless a saved
             // state holds it.)
-            drop(exact);
+            drop((exact, previous));
             let e = self.merge(&done, wall, stats);
             stats.refresh_wait_seconds += done.seconds;
             update.nodes_recomputed = done.values.ids.len();
@@ -530,7 +574,19 @@ impl<const D: usize> Recompute<D> {
                 self.start(wall, &exact, &est.ids, step);
             }
             update.nodes_estimated = est.ids.len();
-            estimated(&exact, &est, stats)
+            let g = match previous {
+                Some((mut g, ids)) => {
+                    let m = Arc::make_mut(&mut g);
+                    m.copy_nodes(&exact, &ids);
+                    m.apply(&est);
+                    stats.correction = CorrectionSource::Estimate;
+                    stats.estimated_nodes = est.ids.len();
+                    g
+                }
+                None => estimated(&exact, &est, stats),
+            };
+            self.last_estimate = Some((Arc::downgrade(&g), est.ids));
+            g
         };
         stats.recompute_seconds += tr.elapsed().as_secs_f64();
         out
@@ -574,6 +630,8 @@ impl<const D: usize> Recompute<D> {
         wall: &Wall<D>,
         stats: &mut WallUpdateStats,
     ) -> Arc<CorrectionGrid<D>> {
+        // (An estimate made from the exact grid before the merge is not one of it now.)
+        self.last_estimate = None;
         let exact = self
             .exact
             .as_mut()
@@ -620,7 +678,9 @@ impl<const D: usize> Recompute<D> {
             // The wall moved on while the refresh ran: the estimate from the new exact grid,
             // and the next refresh.
             self.start(wall, &exact, &est.ids, step);
-            estimated(&exact, &est, stats)
+            let g = estimated(&exact, &est, stats);
+            self.last_estimate = Some((Arc::downgrade(&g), est.ids));
+            g
         };
         let gap = current.map_or(0.0, |c| c.max_gap(&grid, &self.plan.table));
         let latency = job.since.elapsed().as_secs_f64();

@@ -30,14 +30,18 @@
 //!
 //! The neighbours of each sample come from Verlet lists (`verlet.rs`) reaching `h + l/2`,
 //! rebuilt when a sample has moved `l/4` since the last build, instead of a cell grid
-//! built and searched at every iteration.
+//! built and searched at every iteration. The wall's value and gradient at a moved
+//! sample's new position, which the projection (surface) or the band's constraint
+//! (volume) evaluated last, give its normal (surface) or its distance and normal for its
+//! ghost (volume) at the next iteration: one wall evaluation less per sample and
+//! iteration, the same bits.
 
 use rayon::prelude::*;
 
 use super::grid::PointGrid;
 use super::poisson_disk::in_band;
 use super::verlet::VerletList;
-use crate::geometry::{Aabb, ImplicitField, Vector};
+use crate::geometry::{distance_normal_of, Aabb, ImplicitField, Vector};
 
 /// Iteration count and strength of the repulsion (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -148,12 +152,14 @@ pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
     let tol = PROJECT_TOL * spacing;
     let mut pts = points.to_vec();
     let mut lists = VerletList::new(h, SKIN * spacing);
+    // Each sample's normal: from the projection's last evaluation after a move (the
+    // same bits as evaluating the wall there again).
+    let mut normals: Vec<Vector<D>> = pts.par_iter().map(|p| wall.distance_normal(p).1).collect();
     for _ in 0..params.iterations {
         lists.update(&pts, None);
-        let normals: Vec<Vector<D>> = pts.par_iter().map(|p| wall.distance_normal(p).1).collect();
-        let repellers = all_ghosts(wall, region, None, &pts, h);
+        let repellers = all_ghosts(wall, region, None, &pts, None, h);
         let ghost_grid = PointGrid::from_points(h, &repellers);
-        pts = (0..pts.len())
+        let moved: Vec<(Vector<D>, Vector<D>)> = (0..pts.len())
             .into_par_iter()
             .map(|i| {
                 let x = pts[i];
@@ -164,13 +170,14 @@ pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
                 }) + ghost_repulsion(&x, &repellers, &ghost_grid, h))
                     * (params.strength * spacing);
                 dx -= n * n.dot(&dx);
-                let dx = capped(dx, cap);
-                match wall.project(&(x + dx), tol, PROJECT_ITER) {
-                    Some(q) if region.contains(&q) => q,
-                    _ => x,
+                let y = x + capped(dx, cap);
+                match wall.project_with_value(&y, wall.eval(&y), tol, PROJECT_ITER) {
+                    Some((q, at_q)) if region.contains(&q) => (q, distance_normal_of(at_q).1),
+                    _ => (x, n),
                 }
             })
             .collect();
+        (pts, normals) = moved.into_iter().unzip();
     }
     pts
 }
@@ -184,6 +191,7 @@ fn ghosts<const D: usize, F: ImplicitField<D>>(
     region: &Aabb<D>,
     thickness: Option<f64>,
     x: &Vector<D>,
+    known: Option<(f64, Vector<D>)>,
     h: f64,
     out: &mut Vec<Vector<D>>,
 ) {
@@ -200,7 +208,7 @@ fn ghosts<const D: usize, F: ImplicitField<D>>(
         }
     }
     if let Some(t) = thickness {
-        let (dist, n) = wall.distance_normal(x);
+        let (dist, n) = known.unwrap_or_else(|| wall.distance_normal(x));
         if dist.is_finite() && t - dist < h {
             out.push(x - n * (2.0 * (t - dist)));
         }
@@ -208,30 +216,34 @@ fn ghosts<const D: usize, F: ImplicitField<D>>(
 }
 
 /// The ghosts of all of `pts`, in order (in parallel: the band's ghosts cost a wall
-/// distance per sample).
+/// distance per sample, unless `known` gives each sample's distance and normal).
 fn all_ghosts<const D: usize, F: ImplicitField<D>>(
     wall: &F,
     region: &Aabb<D>,
     thickness: Option<f64>,
     pts: &[Vector<D>],
+    known: Option<&[Option<(f64, Vector<D>)>]>,
     h: f64,
 ) -> Vec<Vector<D>> {
     pts.par_iter()
-        .flat_map_iter(|x| {
+        .enumerate()
+        .flat_map_iter(|(i, x)| {
             let mut out = Vec::new();
-            ghosts(wall, region, thickness, x, h, &mut out);
+            let k = known.and_then(|k| k[i]);
+            ghosts(wall, region, thickness, x, k, h, &mut out);
             out
         })
         .collect()
 }
 
-/// Pulls `x` back into the band, or `None` if that fails (see the module docs).
+/// Pulls `x` back into the band, or `None` if that fails (see the module docs); with the
+/// wall's distance and normal at the point when its last evaluation was there.
 fn constrain<const D: usize, F: ImplicitField<D>>(
     wall: &F,
     region: &Aabb<D>,
     thickness: f64,
     mut x: Vector<D>,
-) -> Option<Vector<D>> {
+) -> Option<(Vector<D>, Option<(f64, Vector<D>)>)> {
     for _ in 0..4 {
         for d in 0..D {
             x[d] = x[d].clamp(region.min[d], region.max[d]);
@@ -249,10 +261,10 @@ fn constrain<const D: usize, F: ImplicitField<D>>(
         } else if d > thickness {
             x += n * (d - thickness) * (1.0 + 1e-9);
         } else if region.contains(&x) {
-            return Some(x);
+            return Some((x, Some((d, n))));
         }
     }
-    in_band(wall, region, thickness, &x).then_some(x)
+    in_band(wall, region, thickness, &x).then_some((x, None))
 }
 
 /// Relaxes volume samples in the band `{f < 0, d <= thickness}` with the surface samples
@@ -271,13 +283,15 @@ pub fn relax_volume<const D: usize, F: ImplicitField<D>>(
     let mut pts = points.to_vec();
     let mut lists = VerletList::new(h, SKIN * spacing);
     let mut fixed_lists = VerletList::new(h, SKIN * spacing);
+    // Each sample's wall distance and normal, when the last move evaluated the wall there.
+    let mut known: Vec<Option<(f64, Vector<D>)>> = vec![None; pts.len()];
     for _ in 0..params.iterations {
         lists.update(&pts, None);
         fixed_lists.update(&pts, Some(fixed));
         // Further repellers: this iteration's ghosts.
-        let repellers = all_ghosts(wall, region, Some(thickness), &pts, h);
+        let repellers = all_ghosts(wall, region, Some(thickness), &pts, Some(&known), h);
         let ghost_grid = PointGrid::from_points(h, &repellers);
-        pts = (0..pts.len())
+        let moved: Vec<(Vector<D>, Option<(f64, Vector<D>)>)> = (0..pts.len())
             .into_par_iter()
             .map(|i| {
                 let x = pts[i];
@@ -288,9 +302,10 @@ pub fn relax_volume<const D: usize, F: ImplicitField<D>>(
                     + ghost_repulsion(&x, &repellers, &ghost_grid, h))
                     * (params.strength * spacing);
                 let dx = capped(dx, cap);
-                constrain(wall, region, thickness, x + dx).unwrap_or(x)
+                constrain(wall, region, thickness, x + dx).unwrap_or((x, known[i]))
             })
             .collect();
+        (pts, known) = moved.into_iter().unzip();
     }
     pts
 }
