@@ -54,7 +54,8 @@ pub struct WallUpdateStats {
     pub recompute_seconds: f64,
     /// Seconds the last refresh computed (on the refresh thread unless `blocking`).
     pub last_recompute_seconds: f64,
-    /// Seconds spent building walls and wall velocities.
+    /// Seconds spent building walls and wall velocities, and measuring changes against
+    /// the step limit.
     pub update_seconds: f64,
     /// Which `C_m` the last step used: `exact` (the dummies' values for the wall as it is)
     /// or `estimate` (the last exact grid shifted to the changed wall, while a refresh is
@@ -303,6 +304,7 @@ impl<const D: usize> WallDriver<D> {
         if !(lim.approach.is_finite() || lim.retreat.is_finite()) || changes.is_empty() {
             return Ok((changes.to_vec(), true));
         }
+        let t0 = Instant::now();
         // The displacement as a multiple of its limit (the larger of the two).
         let over = |d: Shift| (d.approach / lim.approach).max(d.retreat / lim.retreat);
         let old = Self::distances(sim, sim.wall());
@@ -317,6 +319,7 @@ impl<const D: usize> WallDriver<D> {
                 old,
                 new,
             });
+            self.stats.update_seconds += t0.elapsed().as_secs_f64();
             return Ok((changes.to_vec(), true));
         }
         let params = sim.wall().params();
@@ -348,6 +351,7 @@ impl<const D: usize> WallDriver<D> {
         }
         self.stats.limited_steps += 1;
         self.stats.max_displacement = self.stats.max_displacement.max(d.largest());
+        self.stats.update_seconds += t0.elapsed().as_secs_f64();
         Ok((part(s), false))
     }
 
