@@ -578,22 +578,40 @@ impl<const D: usize> Recompute<D> {
                 self.start(wall, &exact, &est.ids, step);
             }
             update.nodes_estimated = est.ids.len();
-            let g = match previous {
-                Some((mut g, ids)) => {
-                    let m = Arc::make_mut(&mut g);
-                    m.copy_nodes(&exact, &ids);
-                    m.apply(&est);
-                    stats.correction = CorrectionSource::Estimate;
-                    stats.estimated_nodes = est.ids.len();
-                    g
-                }
-                None => estimated(&exact, &est, stats),
-            };
-            self.last_estimate = Some((Arc::downgrade(&g), est.ids));
-            g
+            self.estimated(previous, &exact, est, stats)
         };
         stats.recompute_seconds += tr.elapsed().as_secs_f64();
         out
+    }
+
+    /// `exact` with the estimate `est` written in: the grid the steps use while a refresh
+    /// runs. `previous` (the last estimate's grid, handed back by the simulation, and the
+    /// nodes that estimate wrote) is rewritten in place instead of copying `exact`; the
+    /// grid made is remembered for the next estimate.
+    fn estimated(
+        &mut self,
+        previous: Option<(Arc<CorrectionGrid<D>>, Vec<usize>)>,
+        exact: &CorrectionGrid<D>,
+        est: NodeValues,
+        stats: &mut WallUpdateStats,
+    ) -> Arc<CorrectionGrid<D>> {
+        stats.correction = CorrectionSource::Estimate;
+        stats.estimated_nodes = est.ids.len();
+        let g = match previous {
+            Some((mut g, ids)) => {
+                let m = Arc::make_mut(&mut g);
+                m.copy_nodes(exact, &ids);
+                m.apply(&est);
+                g
+            }
+            None => {
+                let mut g = exact.clone();
+                g.apply(&est);
+                Arc::new(g)
+            }
+        };
+        self.last_estimate = Some((Arc::downgrade(&g), est.ids));
+        g
     }
 
     /// The estimate of `exact` for `wall` (the nodes that moved beyond the tolerance).
@@ -682,9 +700,7 @@ impl<const D: usize> Recompute<D> {
             // The wall moved on while the refresh ran: the estimate from the new exact grid,
             // and the next refresh.
             self.start(wall, &exact, &est.ids, step);
-            let g = estimated(&exact, &est, stats);
-            self.last_estimate = Some((Arc::downgrade(&g), est.ids));
-            g
+            self.estimated(None, &exact, est, stats)
         };
         let gap = current.map_or(0.0, |c| c.max_gap(&grid, &self.plan.table));
         let latency = job.since.elapsed().as_secs_f64();
@@ -709,17 +725,4 @@ fn with_flipped<const D: usize>(
     let mut ids = moved.to_vec();
     ids.extend(exact.flipped(wall, plan.estimate_band()));
     ids
-}
-
-/// `exact` with the estimate `est` written in: the grid the steps use while a refresh runs.
-fn estimated<const D: usize>(
-    exact: &CorrectionGrid<D>,
-    est: &NodeValues,
-    stats: &mut WallUpdateStats,
-) -> Arc<CorrectionGrid<D>> {
-    stats.correction = CorrectionSource::Estimate;
-    stats.estimated_nodes = est.ids.len();
-    let mut g = exact.clone();
-    g.apply(est);
-    Arc::new(g)
 }
