@@ -91,13 +91,13 @@ impl<const D: usize> Expr<D> {
             })
             .collect();
         let names = f.var_names().to_vec();
+        // The tape reads a coordinate from the point and a parameter from the parameters'
+        // values: its slots are the parameters' indices.
         let tape = Tape::compile(text, |name| {
-            let slot = names.iter().position(|n| n == name)?;
-            let coord = match slots[slot] {
-                Slot::Coord(k) => Some(k),
-                Slot::Param(_) => None,
-            };
-            Some((slot, coord))
+            Some(match slots[names.iter().position(|n| n == name)?] {
+                Slot::Coord(k) => (k, Some(k)),
+                Slot::Param(i) => (i, None),
+            })
         });
         let mut e = Self {
             text: text.to_string(),
@@ -125,11 +125,7 @@ impl<const D: usize> Expr<D> {
     /// points with the parameters' current values (where both are finite): a guard on the
     /// tape's derivative rules.
     fn gradient_checks(&self, tape: &Tape<D>, params: &[f64]) -> bool {
-        let mut vars = vec![0.0; self.slots.len()];
-        let mut value = |x: &Vector<D>| {
-            self.fill(x, params, &mut vars);
-            tape.eval(x, &vars)
-        };
+        let value = |x: &Vector<D>| tape.eval(x, params);
         Self::check_points().all(|x| {
             let (_, g) = value(&x);
             (0..D).all(|k| {
@@ -179,17 +175,28 @@ impl<const D: usize> Expr<D> {
     /// no tape.
     pub fn eval(&self, x: &Vector<D>, params: &[f64]) -> (f64, Vector<D>) {
         if let Some(tape) = &self.tape {
-            let mut stack = [0.0; 16];
-            if self.slots.len() <= stack.len() {
-                let vars = &mut stack[..self.slots.len()];
-                self.fill(x, params, vars);
-                let (f, g) = tape.eval(x, vars);
+            let (f, g) = tape.eval(x, params);
+            if g.iter().all(|c| c.is_finite()) {
+                return (f, g);
+            }
+        }
+        self.interpreted(x, params)
+    }
+
+    /// [`Expr::eval`] with the parameters' values fixed to `params`: the tape with them
+    /// folded in ([`Tape::fixed`]), the same bits.
+    pub fn fixed(&self, params: &[f64]) -> impl Fn(&Vector<D>) -> (f64, Vector<D>) + Send + Sync {
+        let tape = self.tape.as_ref().map(|t| t.fixed(params));
+        let (expr, params) = (self.clone(), params.to_vec());
+        move |x| {
+            if let Some(tape) = &tape {
+                let (f, g) = tape(x);
                 if g.iter().all(|c| c.is_finite()) {
                     return (f, g);
                 }
             }
+            expr.interpreted(x, &params)
         }
-        self.interpreted(x, params)
     }
 
     /// [`Expr::eval`] by `exmex`: the value and each partial derivative.

@@ -9,6 +9,7 @@
 //! - [`Wall`]: a shape plus its parameters, an [`ImplicitField`].
 //! - [`ShapeSpec`] / [`build_wall`]: the case-file (TOML) form and its validation.
 
+mod compiled;
 mod error;
 mod expr;
 mod field;

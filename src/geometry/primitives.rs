@@ -39,8 +39,22 @@ pub fn half_space<const D: usize>(
     point: &Vector<D>,
     normal: &Vector<D>,
 ) -> ValueGrad<D> {
-    let n = unit_or_e0(*normal);
-    (n.dot(&(x - point)), n)
+    half_space_unit(x, point, &unit(normal))
+}
+
+/// [`half_space`] with the unit normal `n = unit(normal)` given.
+pub fn half_space_unit<const D: usize>(
+    x: &Vector<D>,
+    point: &Vector<D>,
+    n: &Vector<D>,
+) -> ValueGrad<D> {
+    (n.dot(&(x - point)), *n)
+}
+
+/// The unit vector `v / |v|` of a normal or an axis (the first basis vector for `v = 0`),
+/// as the primitives normalise them.
+pub fn unit<const D: usize>(v: &Vector<D>) -> Vector<D> {
+    unit_or_e0(*v)
 }
 
 /// Ball (circle in 2D): `f = radius - |x - center|`.
@@ -95,7 +109,18 @@ pub fn cylinder<const D: usize>(
     radius: f64,
     half_length: Option<f64>,
 ) -> ValueGrad<D> {
-    let a = unit_or_e0(*axis);
+    cylinder_unit(x, center, &unit(axis), radius, half_length)
+}
+
+/// [`cylinder`] with the unit axis `a = unit(axis)` given.
+pub fn cylinder_unit<const D: usize>(
+    x: &Vector<D>,
+    center: &Vector<D>,
+    a: &Vector<D>,
+    radius: f64,
+    half_length: Option<f64>,
+) -> ValueGrad<D> {
+    let a = *a;
     let d = x - center;
     let s = d.dot(&a);
     let perp = d - a * s;

@@ -145,7 +145,8 @@ pub(super) fn rotation<const D: usize>(angle: f64, axis: Option<Vector<D>>) -> S
 
 /// Polynomial smooth min with blend width `k > 0` and its weight on `a`:
 /// returns `(smin, h)` with `d smin/da = h`, `d smin/db = 1 - h`.
-fn smooth_min(a: f64, b: f64, k: f64) -> (f64, f64) {
+#[inline]
+pub(super) fn smooth_min(a: f64, b: f64, k: f64) -> (f64, f64) {
     if k <= 0.0 {
         return if a <= b { (a, 1.0) } else { (b, 0.0) };
     }
@@ -153,7 +154,7 @@ fn smooth_min(a: f64, b: f64, k: f64) -> (f64, f64) {
     (b * (1.0 - h) + a * h - k * h * (1.0 - h), h)
 }
 
-fn neg<const D: usize>((f, g): ValueGrad<D>) -> ValueGrad<D> {
+pub(super) fn neg<const D: usize>((f, g): ValueGrad<D>) -> ValueGrad<D> {
     (-f, -g)
 }
 

@@ -1,6 +1,8 @@
 //! A wall expression compiled once to a tape: a list of instructions in evaluation order,
 //! each computing its value and its gradient with respect to the coordinates (forward-mode
-//! differentiation), so one pass gives `f` and `grad f` together.
+//! differentiation), so one pass gives `f` and `grad f` together. The instructions run as a
+//! tree of closures ([`Tape`]), with the parameters' values folded in for a wall
+//! ([`Tape::fixed`]).
 //!
 //! The `exmex` interpreter ([`super::Expr`]) evaluates the expression and each partial
 //! derivative separately (`1 + D` passes, each copying its node list), which cost about a
@@ -148,13 +150,196 @@ enum Op {
 
 /// A compiled expression. Its variables are coordinates, read from the point, or slots
 /// (parameters), read from the slot values given to [`Tape::eval`].
-#[derive(Clone, Debug, PartialEq)]
+///
+/// The instructions are built once into a tree of closures ([`Node`]): a subtree free of
+/// the coordinates computes its value alone, the others their value and gradient, so an
+/// evaluation needs neither a register file nor a dispatch per instruction (a register
+/// tape interpreted per point cost about 470 instructions on the paper's circle, the tree
+/// with its parameters folded in about 120).
+#[derive(Clone)]
 pub struct Tape<const D: usize> {
     ops: Vec<Op>,
+    root: Dual<D>,
 }
 
-/// Registers kept on the stack for tapes up to this length.
-const STACK: usize = 48;
+impl<const D: usize> std::fmt::Debug for Tape<D> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tape").field("ops", &self.ops).finish()
+    }
+}
+
+impl<const D: usize> PartialEq for Tape<D> {
+    fn eq(&self, other: &Self) -> bool {
+        self.ops == other.ops
+    }
+}
+
+/// A value and its gradient with respect to the coordinates.
+type Vg<const D: usize> = (f64, [f64; D]);
+/// A subtree that reads the coordinates: its value and gradient at `x` with the slots.
+type Dual<const D: usize> = std::sync::Arc<dyn Fn(&Vector<D>, &[f64]) -> Vg<D> + Send + Sync>;
+/// A subtree free of the coordinates: its value alone (its gradient is zero).
+type Value = std::sync::Arc<dyn Fn(&[f64]) -> f64 + Send + Sync>;
+
+/// A compiled subtree.
+#[derive(Clone)]
+enum Node<const D: usize> {
+    /// Free of the coordinates and of the slots, folded to its value.
+    Const(f64),
+    Value(Value),
+    Dual(Dual<D>),
+}
+
+impl<const D: usize> Node<D> {
+    /// As a subtree free of the coordinates (`None` when it reads them).
+    fn value(self) -> Option<Value> {
+        match self {
+            Self::Const(c) => Some(std::sync::Arc::new(move |_| c)),
+            Self::Value(v) => Some(v),
+            Self::Dual(_) => None,
+        }
+    }
+
+    /// As a subtree with a gradient (zero for a value).
+    fn dual(self) -> Dual<D> {
+        match self {
+            Self::Dual(d) => d,
+            Self::Const(c) => std::sync::Arc::new(move |_, _| (c, [0.0; D])),
+            Self::Value(v) => std::sync::Arc::new(move |_, s| (v(s), [0.0; D])),
+        }
+    }
+}
+
+/// `value(a)` with the gradient `d(a) * grad a` of a one-operand instruction.
+fn unary<const D: usize>(
+    a: Node<D>,
+    value: impl Fn(f64) -> f64 + Send + Sync + 'static,
+    with_derivative: impl Fn(f64) -> (f64, f64) + Send + Sync + 'static,
+) -> Node<D> {
+    match a {
+        Node::Const(a) => Node::Const(value(a)),
+        Node::Value(a) => Node::Value(std::sync::Arc::new(move |s| value(a(s)))),
+        Node::Dual(a) => Node::Dual(std::sync::Arc::new(move |x, s| {
+            let (va, ga) = a(x, s);
+            let (v, d) = with_derivative(va);
+            (v, ga.map(|p| d * p))
+        })),
+    }
+}
+
+/// A two-operand instruction: `value(a, b)` when both are free of the coordinates, else
+/// `dual((va, ga), (vb, gb))`.
+fn binary<const D: usize>(
+    a: Node<D>,
+    b: Node<D>,
+    value: impl Fn(f64, f64) -> f64 + Send + Sync + 'static,
+    dual: impl Fn(Vg<D>, Vg<D>) -> Vg<D> + Send + Sync + 'static,
+) -> Node<D> {
+    match (a, b) {
+        (Node::Const(a), Node::Const(b)) => Node::Const(value(a, b)),
+        // A constant operand is captured, not called.
+        (Node::Dual(a), Node::Const(b)) => Node::Dual(std::sync::Arc::new(move |x, s| {
+            dual(a(x, s), (b, [0.0; D]))
+        })),
+        (Node::Const(a), Node::Dual(b)) => Node::Dual(std::sync::Arc::new(move |x, s| {
+            dual((a, [0.0; D]), b(x, s))
+        })),
+        (Node::Dual(a), b) => {
+            let b = b.dual();
+            Node::Dual(std::sync::Arc::new(move |x, s| dual(a(x, s), b(x, s))))
+        }
+        (a, Node::Dual(b)) => {
+            let a = a.dual();
+            Node::Dual(std::sync::Arc::new(move |x, s| dual(a(x, s), b(x, s))))
+        }
+        (a, b) => {
+            let (a, b) = (a.value(), b.value());
+            let (a, b) = (a.expect("free of x"), b.expect("free of x"));
+            Node::Value(std::sync::Arc::new(move |s| value(a(s), b(s))))
+        }
+    }
+}
+
+/// The compiled subtree of instruction `i`; with `fixed`, the slots' values are fixed to
+/// them and folded in.
+fn build<const D: usize>(ops: &[Op], i: usize, fixed: Option<&[f64]>) -> Node<D> {
+    let node = |j: usize| build::<D>(ops, j, fixed);
+    match ops[i] {
+        Op::Const(c) => Node::Const(c),
+        Op::Slot(k) => match fixed {
+            Some(values) => Node::Const(values[k]),
+            None => Node::Value(std::sync::Arc::new(move |s| s[k])),
+        },
+        Op::Coord(k) => {
+            let mut e = [0.0; D];
+            e[k] = 1.0;
+            Node::Dual(std::sync::Arc::new(move |x, _| (x[k], e)))
+        }
+        Op::Neg(a) => unary(node(a), |a| -a, |a| (-a, -1.0)),
+        Op::Add(a, b) => binary(
+            node(a),
+            node(b),
+            |a, b| a + b,
+            |(va, ga), (vb, gb)| (va + vb, zip(&ga, &gb, |p, q| p + q)),
+        ),
+        Op::Sub(a, b) => binary(
+            node(a),
+            node(b),
+            |a, b| a - b,
+            |(va, ga), (vb, gb)| (va - vb, zip(&ga, &gb, |p, q| p - q)),
+        ),
+        Op::Mul(a, b) => binary(
+            node(a),
+            node(b),
+            |a, b| a * b,
+            |(va, ga), (vb, gb)| (va * vb, zip(&ga, &gb, |p, q| p * vb + va * q)),
+        ),
+        Op::Div(a, b) => binary(
+            node(a),
+            node(b),
+            |a, b| a / b,
+            |(va, ga), (vb, gb)| {
+                let q = va / vb;
+                (q, zip(&ga, &gb, |p, r| (p - q * r) / vb))
+            },
+        ),
+        // The common squares and cubes without the exponent's dispatch (the same bits).
+        Op::PowI(a, 2) => unary(node(a), |a| a * a, |a| (a * a, 2.0 * a)),
+        Op::PowI(a, 3) => unary(node(a), |a| a * a * a, |a| (a * a * a, 3.0 * (a * a))),
+        Op::PowI(a, k) => unary(
+            node(a),
+            move |a| pow_int(a, k),
+            move |a| (pow_int(a, k), f64::from(k) * pow_int(a, k - 1)),
+        ),
+        Op::PowConst(a, b) => binary(node(a), node(b), f64::powf, |(va, ga), (vb, _)| {
+            let d = vb * va.powf(vb - 1.0);
+            (va.powf(vb), ga.map(|p| d * p))
+        }),
+        Op::Pow(a, b) => binary(node(a), node(b), f64::powf, |(va, ga), (vb, gb)| {
+            let val = va.powf(vb);
+            let da = vb * va.powf(vb - 1.0);
+            let db = val * va.ln();
+            (val, zip(&ga, &gb, |p, q| da * p + db * q))
+        }),
+        Op::Fun(f, a) => unary(node(a), move |a| f.apply(a).0, move |a| f.apply(a)),
+        Op::Atan2(a, b) => binary(node(a), node(b), f64::atan2, |(y, gy), (xx, gx)| {
+            let r2 = y * y + xx * xx;
+            (y.atan2(xx), zip(&gy, &gx, |p, q| (xx * p - y * q) / r2))
+        }),
+        Op::Min(a, b) => binary(
+            node(a),
+            node(b),
+            |a, b| if a <= b || b.is_nan() { a } else { b },
+            |a, b| if a.0 <= b.0 || b.0.is_nan() { a } else { b },
+        ),
+        Op::Max(a, b) => binary(
+            node(a),
+            node(b),
+            |a, b| if a >= b || b.is_nan() { a } else { b },
+            |a, b| if a.0 >= b.0 || b.0.is_nan() { a } else { b },
+        ),
+    }
+}
 
 impl<const D: usize> Tape<D> {
     /// Compile `text`; `slot_of(name)` gives a variable's slot and whether it is the
@@ -172,110 +357,33 @@ impl<const D: usize> Tape<D> {
             slot_of: &slot_of,
         };
         p.binary(0)?;
-        (p.pos == p.tokens.len() && p.ops.len() < u16::MAX as usize).then_some(Self { ops: p.ops })
+        if p.pos != p.tokens.len() || p.ops.len() >= u16::MAX as usize {
+            return None;
+        }
+        let root = build::<D>(&p.ops, p.ops.len() - 1, None).dual();
+        Some(Self { ops: p.ops, root })
     }
 
-    /// Value and gradient at coordinates `x` with the slots `slots` (the coordinates'
-    /// slots hold `x`).
+    /// Value and gradient at coordinates `x` with the slots' values `slots`.
     pub fn eval(&self, x: &Vector<D>, slots: &[f64]) -> (f64, Vector<D>) {
-        let n = self.ops.len();
-        // (Registers on the stack, sized to the tape: clearing unused ones costs.)
-        if n <= 12 {
-            self.run_on_stack::<12>(x, slots)
-        } else if n <= STACK {
-            self.run_on_stack::<STACK>(x, slots)
-        } else {
-            let mut v = vec![0.0; n];
-            let mut g = vec![[0.0; D]; n];
-            self.run(x, slots, &mut v, &mut g)
-        }
+        let (f, g) = (self.root)(x, slots);
+        (f, Vector::<D>::from(g))
     }
 
-    fn run_on_stack<const N: usize>(&self, x: &Vector<D>, slots: &[f64]) -> (f64, Vector<D>) {
-        let n = self.ops.len();
-        let mut v = [0.0; N];
-        let mut g = [[0.0; D]; N];
-        self.run(x, slots, &mut v[..n], &mut g[..n])
-    }
-
-    fn run(
-        &self,
-        x: &Vector<D>,
-        slots: &[f64],
-        v: &mut [f64],
-        g: &mut [[f64; D]],
-    ) -> (f64, Vector<D>) {
-        for (i, op) in self.ops.iter().enumerate() {
-            let (val, grad) = match *op {
-                Op::Const(c) => (c, [0.0; D]),
-                Op::Coord(k) => {
-                    let mut e = [0.0; D];
-                    e[k] = 1.0;
-                    (x[k], e)
-                }
-                Op::Slot(s) => (slots[s], [0.0; D]),
-                Op::Neg(a) => (-v[a], g[a].map(|d| -d)),
-                Op::Add(a, b) => (v[a] + v[b], zip(&g[a], &g[b], |p, q| p + q)),
-                Op::Sub(a, b) => (v[a] - v[b], zip(&g[a], &g[b], |p, q| p - q)),
-                Op::Mul(a, b) => {
-                    let (va, vb) = (v[a], v[b]);
-                    (va * vb, zip(&g[a], &g[b], |p, q| p * vb + va * q))
-                }
-                Op::Div(a, b) => {
-                    let (va, vb) = (v[a], v[b]);
-                    let q = va / vb;
-                    (q, zip(&g[a], &g[b], |p, r| (p - q * r) / vb))
-                }
-                Op::PowI(a, k) => {
-                    let va = v[a];
-                    let d = f64::from(k) * pow_int(va, k - 1);
-                    (pow_int(va, k), g[a].map(|p| d * p))
-                }
-                Op::PowConst(a, b) => {
-                    let (va, vb) = (v[a], v[b]);
-                    let d = vb * va.powf(vb - 1.0);
-                    (va.powf(vb), g[a].map(|p| d * p))
-                }
-                Op::Pow(a, b) => {
-                    let (va, vb) = (v[a], v[b]);
-                    let val = va.powf(vb);
-                    let da = vb * va.powf(vb - 1.0);
-                    let db = val * va.ln();
-                    (val, zip(&g[a], &g[b], |p, q| da * p + db * q))
-                }
-                Op::Fun(f, a) => {
-                    let (val, d) = f.apply(v[a]);
-                    (val, g[a].map(|p| d * p))
-                }
-                Op::Atan2(a, b) => {
-                    let (y, xx) = (v[a], v[b]);
-                    let r2 = y * y + xx * xx;
-                    (y.atan2(xx), zip(&g[a], &g[b], |p, q| (xx * p - y * q) / r2))
-                }
-                Op::Min(a, b) => pick(v[a] <= v[b] || v[b].is_nan(), a, b, v, g),
-                Op::Max(a, b) => pick(v[a] >= v[b] || v[b].is_nan(), a, b, v, g),
-            };
-            v[i] = val;
-            g[i] = grad;
+    /// The tape with the slots' values fixed to `slots` and folded in: the subtrees free
+    /// of the coordinates become constants. It gives [`Tape::eval`]'s bits with these
+    /// slots (the same operations in the same order).
+    pub fn fixed(&self, slots: &[f64]) -> impl Fn(&Vector<D>) -> (f64, Vector<D>) + Send + Sync {
+        let root = build::<D>(&self.ops, self.ops.len() - 1, Some(slots)).dual();
+        move |x| {
+            let (f, g) = root(x, &[]);
+            (f, Vector::<D>::from(g))
         }
-        let last = self.ops.len() - 1;
-        (v[last], Vector::<D>::from(g[last]))
     }
 }
 
 fn zip<const D: usize>(a: &[f64; D], b: &[f64; D], f: impl Fn(f64, f64) -> f64) -> [f64; D] {
     std::array::from_fn(|k| f(a[k], b[k]))
-}
-
-fn pick<const D: usize>(
-    first: bool,
-    a: usize,
-    b: usize,
-    v: &[f64],
-    g: &[[f64; D]],
-) -> (f64, [f64; D]) {
-    let i = if first { a } else { b };
-    (v[i], g[i])
 }
 
 /// `a^k` by `powi` for small exponents (exact products), `powf` otherwise.

@@ -98,6 +98,48 @@ b = { type = "capsule", a = [0.0, 0.0, -2.0], b = [0.0, 0.0, "dx"], radius = 0.2
 
 const PARAMS: &str = "radius = 0.6\ntheta = 0.7\ndx = 0.4\nk = 0.3\n";
 
+/// `compiled.rs`: the wall's compiled field gives the bits of the shape tree's walk, for
+/// every kind of node, before and after a parameter change (a stale compiled field, one
+/// not rebuilt by `set_param`, fails the second half).
+#[test]
+fn the_compiled_shape_gives_the_walks_bits() {
+    fn same_bits<const D: usize>(w: &Wall<D>) {
+        for x in points::<D>(2000, 2.0) {
+            let (f, g) = w.eval(&x);
+            let (fs, gs) = w.shape().eval(&x, w.params().values());
+            assert_eq!(f.to_bits(), fs.to_bits(), "f at {x:?}");
+            for k in 0..D {
+                assert_eq!(g[k].to_bits(), gs[k].to_bits(), "grad f at {x:?}");
+            }
+        }
+    }
+    fn check<const D: usize>(shape: &str) {
+        let mut w = wall::<D>(shape, PARAMS);
+        same_bits(&w);
+        let before = w.value(&Vector::<D>::repeat(0.3));
+        for (name, v) in [("radius", 0.45), ("theta", -0.2), ("dx", 0.1), ("k", 0.05)] {
+            w.set_param(name, v).unwrap();
+        }
+        assert_ne!(w.value(&Vector::<D>::repeat(0.3)), before);
+        same_bits(&w);
+    }
+    check::<2>(CSG_2D);
+    check::<3>(CSG_3D);
+    // A 2D cylinder (a slab and a rectangle), a smooth union, and an expression whose
+    // tape has a kink (the `exmex` fallback) and folded parameter terms.
+    check::<2>(
+        r#"
+type = "smooth_union"
+k = "k"
+children = [
+  { type = "cylinder", center = [0.1, 0.0], axis = [1.0, "dx"], radius = "radius" },
+  { type = "cylinder", center = [0.0, 0.2], axis = [0.3, 1.0], radius = 0.2, half_length = "dx" },
+  { type = "expr", f = "sqrt(x^2 + y^2) - radius * (1 + theta^2) + abs(x - dx)" },
+]
+"#,
+    );
+}
+
 #[test]
 fn csg_and_transform_gradients_2d() {
     let w = wall::<2>(CSG_2D, PARAMS);

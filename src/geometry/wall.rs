@@ -1,16 +1,35 @@
 //! A wall: a [`Shape`] together with the [`Params`] it reads.
 
+use super::compiled::Field;
 use super::error::{GeometryError, GeometryErrorKind};
 use super::params::{ParamError, Params};
 use super::shape::Shape;
 use super::{Aabb, ImplicitField, Vector};
 
 /// An implicit wall `f(x)` with named, changeable parameters: `f > 0` inside the fluid
-/// domain, `f < 0` outside (in the wall), `f = 0` on the wall surface.
-#[derive(Clone, Debug, PartialEq)]
+/// domain, `f < 0` outside (in the wall), `f = 0` on the wall surface. It evaluates its
+/// shape compiled for the parameters' current values (`compiled.rs`), recompiled at every
+/// change.
+#[derive(Clone)]
 pub struct Wall<const D: usize> {
     shape: Shape<D>,
     params: Params,
+    field: Field<D>,
+}
+
+impl<const D: usize> PartialEq for Wall<D> {
+    fn eq(&self, other: &Self) -> bool {
+        self.shape == other.shape && self.params == other.params
+    }
+}
+
+impl<const D: usize> std::fmt::Debug for Wall<D> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Wall")
+            .field("shape", &self.shape)
+            .field("params", &self.params)
+            .finish()
+    }
 }
 
 impl<const D: usize> Wall<D> {
@@ -28,7 +47,12 @@ impl<const D: usize> Wall<D> {
                 ),
             ));
         }
-        Ok(Self { shape, params })
+        let field = shape.compile(params.values());
+        Ok(Self {
+            shape,
+            params,
+            field,
+        })
     }
 
     pub fn shape(&self) -> &Shape<D> {
@@ -41,7 +65,9 @@ impl<const D: usize> Wall<D> {
 
     /// Change a parameter (see [`Params::set`]); bumps [`revision`](Wall::revision).
     pub fn set_param(&mut self, name: &str, value: f64) -> Result<(), ParamError> {
-        self.params.set(name, value)
+        self.params.set(name, value)?;
+        self.field = self.shape.compile(self.params.values());
+        Ok(())
     }
 
     /// Counter bumped on every successful parameter change.
@@ -58,7 +84,7 @@ impl<const D: usize> Wall<D> {
 
 impl<const D: usize> ImplicitField<D> for Wall<D> {
     fn eval(&self, x: &Vector<D>) -> (f64, Vector<D>) {
-        self.shape.eval(x, self.params.values())
+        (self.field)(x)
     }
 
     fn corner_surfaces(&self, x: &Vector<D>, reach: f64, out: &mut super::Surfaces<D>) -> bool {
