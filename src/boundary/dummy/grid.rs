@@ -53,6 +53,18 @@ enum Storage<const D: usize> {
     Hash(CellMap<D>),
 }
 
+/// `v.floor() as i64` without the call to `floor` (the same value for every `v`, NaN and
+/// the saturated ends included: the cast truncates towards zero and saturates).
+#[inline]
+fn floor_i64(v: f64) -> i64 {
+    let t = v as i64;
+    if (t as f64) > v {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 /// Points (by index into a caller-owned slice) bucketed into cubic cells of side `cell`.
 pub(crate) struct PointGrid<const D: usize> {
     cell: f64,
@@ -110,7 +122,7 @@ impl<const D: usize> PointGrid<D> {
     pub(crate) fn key(&self, x: &Vector<D>) -> [i64; D] {
         let mut k = [0i64; D];
         for (d, kd) in k.iter_mut().enumerate() {
-            *kd = (x[d] * self.inv).floor() as i64;
+            *kd = floor_i64(x[d] * self.inv);
         }
         k
     }
@@ -175,6 +187,36 @@ impl<const D: usize> PointGrid<D> {
 
     /// Visits points within `radius` while `visit` returns true; returns false if stopped.
     fn scan(
+        &self,
+        points: &[Vector<D>],
+        x: &Vector<D>,
+        radius: f64,
+        mut visit: impl FnMut(usize, f64) -> bool,
+    ) -> bool {
+        if (radius * self.inv).ceil() as i64 == 1 {
+            if let Storage::Dense {
+                lo,
+                n,
+                head,
+                next,
+                outside,
+            } = &self.storage
+            {
+                return Self::scan_dense_near(
+                    (lo, n, head, next, outside),
+                    points,
+                    x,
+                    radius * radius,
+                    &self.key(x),
+                    &mut visit,
+                );
+            }
+        }
+        self.scan_cells(points, x, radius, visit)
+    }
+
+    /// [`PointGrid::scan`] over the cells within `radius`, for any storage and radius.
+    fn scan_cells(
         &self,
         points: &[Vector<D>],
         x: &Vector<D>,
@@ -252,10 +294,105 @@ impl<const D: usize> PointGrid<D> {
     }
 }
 
+impl<const D: usize> PointGrid<D> {
+    /// [`PointGrid::scan`] of a dense grid when the radius is at most one cell: the
+    /// `3^D` cells around `base`, in the general scan's order (the odometer, axis 0
+    /// fastest, then the points outside the box), with the cell indices stepped by strides
+    /// instead of recomputed per cell (the gap test always passes within one cell).
+    fn scan_dense_near(
+        (lo, n, head, next, outside): (&[i64; D], &[usize; D], &[u32], &[u32], &[u32]),
+        points: &[Vector<D>],
+        x: &Vector<D>,
+        r2: f64,
+        base: &[i64; D],
+        visit: &mut impl FnMut(usize, f64) -> bool,
+    ) -> bool {
+        let mut visit_list = |mut j: u32| {
+            while j != NONE {
+                let ju = j as usize;
+                let d2 = (points[ju] - x).norm_squared();
+                if d2 < r2 && !visit(ju, d2) {
+                    return false;
+                }
+                j = next[ju];
+            }
+            true
+        };
+        // Per axis: the cell offset from `base` of -1, 0, 1 when inside the box.
+        let mut stride = [0usize; D];
+        let mut s = 1usize;
+        for d in 0..D {
+            stride[d] = s;
+            s *= n[d];
+        }
+        let inside = |d: usize, o: i64| -> Option<usize> {
+            let c = base[d] + o - lo[d];
+            (c >= 0 && (c as usize) < n[d]).then_some(c as usize * stride[d])
+        };
+        let mut off = [-1i64; D];
+        'cells: loop {
+            let mut idx = 0usize;
+            let mut ok = true;
+            for d in 0..D {
+                match inside(d, off[d]) {
+                    Some(c) => idx += c,
+                    None => {
+                        ok = false;
+                        break;
+                    }
+                }
+            }
+            if ok && !visit_list(head[idx]) {
+                return false;
+            }
+            for o in off.iter_mut() {
+                *o += 1;
+                if *o <= 1 {
+                    continue 'cells;
+                }
+                *o = -1;
+            }
+            break;
+        }
+        for &j in outside {
+            let j = j as usize;
+            let d2 = (points[j] - x).norm_squared();
+            if d2 < r2 && !visit(j, d2) {
+                return false;
+            }
+        }
+        true
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::rng::SplitMix64;
+
+    #[test]
+    fn floor_without_the_call_is_floor() {
+        for v in [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.999,
+            -2.999,
+            1e18,
+            -1e18,
+            1e300,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -4503599627370495.5,
+        ] {
+            assert_eq!(floor_i64(v), v.floor() as i64, "{v}");
+        }
+    }
 
     #[test]
     fn grid_query_matches_brute_force() {
@@ -281,12 +418,26 @@ mod tests {
             partial.insert(i, p);
         }
         for q in pts.iter().take(50) {
-            for (grid, r) in [(&dense, 0.3), (&hashed, 0.05), (&partial, 0.3)] {
+            for (grid, r) in [
+                (&dense, 0.3),
+                (&dense, 0.13),
+                (&dense, 0.07),
+                (&hashed, 0.05),
+                (&partial, 0.3),
+                (&partial, 0.1),
+            ] {
                 let want: Vec<usize> = (0..pts.len())
                     .filter(|&j| (pts[j] - q).norm() < r)
                     .collect();
                 let mut got = Vec::new();
                 grid.for_each_within(&pts, q, r, |j, _| got.push(j));
+                // (Within one cell the dense grid takes its own path: in the same order.)
+                let mut general = Vec::new();
+                grid.scan_cells(&pts, q, r, |j, _| {
+                    general.push(j);
+                    true
+                });
+                assert_eq!(got, general);
                 got.sort_unstable();
                 assert_eq!(got, want);
                 assert!(grid.any_within(&pts, q, r)); // q itself

@@ -225,15 +225,19 @@ fn all_ghosts<const D: usize, F: ImplicitField<D>>(
     known: Option<&[Option<(f64, Vector<D>)>]>,
     h: f64,
 ) -> Vec<Vector<D>> {
+    // (One vector per piece of the split, joined in order: the samples' order, whatever
+    // the thread count, without a vector per sample.)
     pts.par_iter()
         .enumerate()
-        .flat_map_iter(|(i, x)| {
-            let mut out = Vec::new();
+        .fold(Vec::new, |mut out, (i, x)| {
             let k = known.and_then(|k| k[i]);
             ghosts(wall, region, thickness, x, k, h, &mut out);
             out
         })
-        .collect()
+        .reduce(Vec::new, |mut a, b| {
+            a.extend(b);
+            a
+        })
 }
 
 /// Pulls `x` back into the band, or `None` if that fails (see the module docs); with the
