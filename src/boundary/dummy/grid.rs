@@ -193,24 +193,8 @@ impl<const D: usize> PointGrid<D> {
         radius: f64,
         mut visit: impl FnMut(usize, f64) -> bool,
     ) -> bool {
-        if (radius * self.inv).ceil() as i64 == 1 {
-            if let Storage::Dense {
-                lo,
-                n,
-                head,
-                next,
-                outside,
-            } = &self.storage
-            {
-                return Self::scan_dense_near(
-                    (lo, n, head, next, outside),
-                    points,
-                    x,
-                    radius * radius,
-                    &self.key(x),
-                    &mut visit,
-                );
-            }
+        if (radius * self.inv).ceil() as i64 == 1 && matches!(self.storage, Storage::Dense { .. }) {
+            return self.scan_dense_near(points, x, radius * radius, &mut visit);
         }
         self.scan_cells(points, x, radius, visit)
     }
@@ -300,13 +284,23 @@ impl<const D: usize> PointGrid<D> {
     /// fastest, then the points outside the box), with the cell indices stepped by strides
     /// instead of recomputed per cell (the gap test always passes within one cell).
     fn scan_dense_near(
-        (lo, n, head, next, outside): (&[i64; D], &[usize; D], &[u32], &[u32], &[u32]),
+        &self,
         points: &[Vector<D>],
         x: &Vector<D>,
         r2: f64,
-        base: &[i64; D],
         visit: &mut impl FnMut(usize, f64) -> bool,
     ) -> bool {
+        let Storage::Dense {
+            lo,
+            n,
+            head,
+            next,
+            outside,
+        } = &self.storage
+        else {
+            unreachable!("a dense grid")
+        };
+        let base = self.key(x);
         let mut visit_list = |mut j: u32| {
             while j != NONE {
                 let ju = j as usize;
@@ -333,8 +327,8 @@ impl<const D: usize> PointGrid<D> {
         'cells: loop {
             let mut idx = 0usize;
             let mut ok = true;
-            for d in 0..D {
-                match inside(d, off[d]) {
+            for (d, &o) in off.iter().enumerate() {
+                match inside(d, o) {
                     Some(c) => idx += c,
                     None => {
                         ok = false;
