@@ -299,8 +299,9 @@ fn the_estimate_band_misses_no_node_a_full_scan_finds() {
         let signed = |x: &imps::geometry::Vector<2>| wall_distance(&wall, x, est, 1e-6 * l);
         let h = scene.case.wall.correction.grid_spacing * l;
         let band = (re, re + 2.0 * h);
-        let banded = grid.estimate(&signed, band, 0.0);
-        let all = grid.estimate(&signed, (f64::INFINITY, f64::INFINITY), 0.0);
+        let order = grid.distance_order();
+        let banded = grid.estimate(&signed, band, 0.0, &order);
+        let all = grid.estimate(&signed, (f64::INFINITY, f64::INFINITY), 0.0, &order);
         let found: std::collections::HashSet<usize> = banded.ids.iter().copied().collect();
         let mut missed = 0;
         for (id, &s) in all.ids.iter().zip(&all.distances) {

@@ -337,7 +337,18 @@ impl<const D: usize> CorrectionGrid<D> {
     /// near is not seen here; [`CorrectionGrid::flipped`] finds it for the refresh.
     ///
     /// `signed` gives the changed wall's signed distance (negative behind it) and normal.
-    pub fn estimate<G>(&self, signed: &G, (back, front): (f64, f64), tolerance: f64) -> NodeValues
+    ///
+    /// `order` is [`CorrectionGrid::distance_order`] of this grid: the nodes within a
+    /// margin of the band are a run of it, found by bisection instead of a pass over every
+    /// node. (The values come in the order of the nodes' distances: a set of nodes, each
+    /// written once, whatever its order.)
+    pub fn estimate<G>(
+        &self,
+        signed: &G,
+        (back, front): (f64, f64),
+        tolerance: f64,
+        order: &[u32],
+    ) -> NodeValues
     where
         G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
     {
@@ -345,9 +356,15 @@ impl<const D: usize> CorrectionGrid<D> {
         let mut seen = vec![false; self.values.len()];
         let (mut margin, mut shift) = (-1.0f64, 0.0f64);
         let mut v = NodeValues::default();
+        let nd = &self.node_distance;
         loop {
-            let ids: Vec<usize> = (0..self.values.len())
-                .filter(|&i| !seen[i] && within(self.node_distance[i], margin.max(0.0)))
+            let m = margin.max(0.0);
+            let lo = order.partition_point(|&i| nd[i as usize] <= -back - m);
+            let hi = order.partition_point(|&i| nd[i as usize] < front + m);
+            let ids: Vec<usize> = order[lo..hi.max(lo)]
+                .iter()
+                .map(|&i| i as usize)
+                .filter(|&i| !seen[i] && within(nd[i], m))
                 .collect();
             if ids.is_empty() && margin >= 0.0 {
                 break;
@@ -390,6 +407,17 @@ impl<const D: usize> CorrectionGrid<D> {
             margin = needed;
         }
         v
+    }
+
+    /// The nodes with a finite or infinite (not NaN) distance, by increasing signed
+    /// distance: what [`CorrectionGrid::estimate`] looks its bands up in.
+    pub fn distance_order(&self) -> Vec<u32> {
+        let nd = &self.node_distance;
+        let mut order: Vec<u32> = (0..nd.len() as u32)
+            .filter(|&i| !nd[i as usize].is_nan())
+            .collect();
+        order.sort_unstable_by(|&a, &b| nd[a as usize].total_cmp(&nd[b as usize]));
+        order
     }
 
     /// The nodes on the other side of the changed `wall` than this grid's: where a wall

@@ -155,6 +155,9 @@ struct Recompute<const D: usize> {
     /// next estimate rewrites only those in it (when the simulation hands that grid
     /// back) instead of copying the whole exact grid again.
     last_estimate: Option<(Weak<CorrectionGrid<D>>, Vec<usize>)>,
+    /// The exact grid's nodes by distance (`CorrectionGrid::distance_order`), made at its
+    /// first estimate and dropped when the exact grid changes.
+    order: Option<Vec<u32>>,
 }
 
 /// How a changed wall's `C_m` is refreshed (`wall.correction.refresh`, `refresh_lag`).
@@ -210,6 +213,7 @@ impl<const D: usize> WallDriver<D> {
                 mode: policy.mode,
                 lag: policy.lag,
                 exact: None,
+                order: None,
                 dummies: dummies
                     .filter(|_| policy.follow.is_some())
                     .map(|d| (sim.wall().clone(), Arc::new(d))),
@@ -495,6 +499,7 @@ impl<const D: usize> WallDriver<D> {
         rc.job = None;
         rc.last_estimate = None;
         rc.exact = state.exact;
+        rc.order = None;
         rc.dummies = match state.dummies {
             Some(d) => {
                 let mut w = wall.clone();
@@ -615,9 +620,10 @@ impl<const D: usize> Recompute<D> {
     }
 
     /// The estimate of `exact` for `wall` (the nodes that moved beyond the tolerance).
-    fn estimate(&self, exact: &CorrectionGrid<D>, wall: &Wall<D>) -> NodeValues {
+    fn estimate(&mut self, exact: &CorrectionGrid<D>, wall: &Wall<D>) -> NodeValues {
         let signed = self.plan.signed_distance(wall);
-        exact.estimate(&signed, self.plan.estimate_band(), self.tolerance)
+        let order = self.order.get_or_insert_with(|| exact.distance_order());
+        exact.estimate(&signed, self.plan.estimate_band(), self.tolerance, order)
     }
 
     /// Start a refresh of the nodes around `moved` for `wall`.
@@ -659,6 +665,7 @@ impl<const D: usize> Recompute<D> {
             .as_mut()
             .expect("a refresh starts from an exact grid");
         Arc::make_mut(exact).apply(&done.values);
+        self.order = None;
         if let Some((_, old)) = &self.dummies {
             let dummies = done.merged(old);
             self.dummies = Some((wall.clone(), Arc::new(dummies)));
