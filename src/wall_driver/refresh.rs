@@ -250,9 +250,27 @@ pub(super) fn pool() -> Arc<rayon::ThreadPool> {
         rayon::ThreadPoolBuilder::new()
             .num_threads(1)
             .thread_name(|_| "imps-cm-refresh".into())
+            .start_handler(|_| in_background())
             .build()
             .expect("a thread for the C_m refresh"),
     )
+}
+
+/// The niceness of the refresh thread: it yields the cores to the stepping threads (and
+/// to the processes a live run serves) when they want them, and runs at full speed on a
+/// core they leave idle (`docs/method.md`, "Refresh off the stepping thread").
+const REFRESH_NICENESS: i32 = 10;
+
+/// Lower the calling thread's scheduling priority to [`REFRESH_NICENESS`] (Linux keeps a
+/// niceness per thread). Elsewhere, or when refused, the thread keeps its priority.
+fn in_background() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: `gettid` and `setpriority` only read their arguments; a refusal is an
+    // error return, not undefined behaviour.
+    unsafe {
+        let tid = libc::gettid();
+        libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, REFRESH_NICENESS);
+    }
 }
 
 /// The refresh part of a saved state: the last exact grid and the refresh under way
