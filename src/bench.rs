@@ -11,14 +11,16 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// The cases `imps bench` runs without arguments (issue 14's suite): MPS-Basic's dam
-/// break at three resolutions, the paper's case, the sphere, and two wall changes.
-pub const DEFAULT_CASES: [&str; 7] = [
+/// break at three resolutions, the paper's case, the sphere, and three wall changes (a
+/// radius step, a radius ramp, the piston).
+pub const DEFAULT_CASES: [&str; 8] = [
     "cases/bench/dam_break_mps_basic_l025.toml",
     "cases/bench/dam_break_mps_basic_l0125.toml",
     "cases/bench/dam_break_mps_basic_l005.toml",
     "cases/hydrostatic_circle.toml",
     "cases/hydrostatic_sphere.toml",
     "cases/bench/paper_radius_step.toml",
+    "cases/bench/paper_radius_ramp.toml",
     "cases/piston_tank.toml",
 ];
 
