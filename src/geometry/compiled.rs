@@ -15,42 +15,13 @@
 use std::sync::Arc;
 
 use super::primitives::{self, ValueGrad};
-use super::shape::{neg, resolve, rotation, smooth_min, Shape};
+use super::shape::{
+    difference, max_first, min_first, neg, pick, resolve, rotation, smooth_fold, Shape,
+};
 use super::Vector;
 
 /// A field compiled for fixed parameter values.
 pub type Field<const D: usize> = Arc<dyn Fn(&Vector<D>) -> ValueGrad<D> + Send + Sync>;
-
-/// The children's fields, picked by `keep_first(a, b)` (max or min) as [`Shape::eval`].
-fn folded<const D: usize>(
-    children: Vec<Field<D>>,
-    keep_first: fn(&ValueGrad<D>, &ValueGrad<D>) -> bool,
-) -> Field<D> {
-    Arc::new(move |x| {
-        let mut it = children.iter().map(|c| c(x));
-        let first = it.next().unwrap_or((f64::NAN, Vector::<D>::zeros()));
-        it.fold(first, |a, b| if keep_first(&a, &b) { a } else { b })
-    })
-}
-
-/// The left fold of the smooth min (smooth max when `union`), as [`Shape::eval`].
-fn smooth_folded<const D: usize>(children: Vec<Field<D>>, k: f64, union: bool) -> Field<D> {
-    let sgn = if union { -1.0 } else { 1.0 };
-    Arc::new(move |x| {
-        let Some((first, rest)) = children.split_first() else {
-            return (f64::NAN, Vector::<D>::zeros());
-        };
-        let (f, g) = first(x);
-        let (mut f, mut g) = (sgn * f, g * sgn);
-        for c in rest {
-            let (fb, gb) = c(x);
-            let (fb, gb) = (sgn * fb, gb * sgn);
-            let (m, h) = smooth_min(f, fb, k);
-            (f, g) = (m, g * h + gb * (1.0 - h));
-        }
-        (sgn * f, g * sgn)
-    })
-}
 
 impl<const D: usize> Shape<D> {
     /// This shape's field with the parameter values `p` fixed.
@@ -87,23 +58,25 @@ impl<const D: usize> Shape<D> {
                 let (a, b, radius) = (r(a), r(b), radius.get(p));
                 Arc::new(move |x| primitives::capsule(x, &a, &b, radius))
             }
-            Shape::Union(children) => folded(all(children), |a, b| a.0 >= b.0),
-            Shape::Intersection(children) => folded(all(children), |a, b| a.0 <= b.0),
-            Shape::SmoothIntersection { children, k } => {
-                smooth_folded(all(children), k.get(p), false)
+            Shape::Union(children) => {
+                let cs: Vec<Field<D>> = all(children);
+                Arc::new(move |x| pick(cs.iter().map(|c| c(x)), max_first))
             }
-            Shape::SmoothUnion { children, k } => smooth_folded(all(children), k.get(p), true),
+            Shape::Intersection(children) => {
+                let cs: Vec<Field<D>> = all(children);
+                Arc::new(move |x| pick(cs.iter().map(|c| c(x)), min_first))
+            }
+            Shape::SmoothIntersection { children, k } => {
+                let (cs, k): (Vec<Field<D>>, _) = (all(children), k.get(p));
+                Arc::new(move |x| smooth_fold(cs.iter().map(|c| c(x)), k, false))
+            }
+            Shape::SmoothUnion { children, k } => {
+                let (cs, k): (Vec<Field<D>>, _) = (all(children), k.get(p));
+                Arc::new(move |x| smooth_fold(cs.iter().map(|c| c(x)), k, true))
+            }
             Shape::Difference(a, b) => {
                 let (a, b) = (a.compile(p), b.compile(p));
-                Arc::new(move |x| {
-                    let fa = a(x);
-                    let fb = neg(b(x));
-                    if fa.0 <= fb.0 {
-                        fa
-                    } else {
-                        fb
-                    }
-                })
+                Arc::new(move |x| difference(a(x), b(x)))
             }
             Shape::Complement(s) => {
                 let s = s.compile(p);

@@ -145,6 +145,59 @@ pub(super) fn rotation<const D: usize>(angle: f64, axis: Option<Vector<D>>) -> S
 
 /// Polynomial smooth min with blend width `k > 0` and its weight on `a`:
 /// returns `(smin, h)` with `d smin/da = h`, `d smin/db = 1 - h`.
+/// Among the children's values, the one `keep_first(a, b)` prefers (max or min, left to
+/// right); the gradient is the active child's. NaN without children.
+#[inline]
+pub(super) fn pick<const D: usize>(
+    mut values: impl Iterator<Item = ValueGrad<D>>,
+    keep_first: fn(&ValueGrad<D>, &ValueGrad<D>) -> bool,
+) -> ValueGrad<D> {
+    let first = values.next().unwrap_or((f64::NAN, Vector::<D>::zeros()));
+    values.fold(first, |a, b| if keep_first(&a, &b) { a } else { b })
+}
+
+/// The union's choice: the larger value.
+pub(super) fn max_first<const D: usize>(a: &ValueGrad<D>, b: &ValueGrad<D>) -> bool {
+    a.0 >= b.0
+}
+
+/// The intersection's choice: the smaller value.
+pub(super) fn min_first<const D: usize>(a: &ValueGrad<D>, b: &ValueGrad<D>) -> bool {
+    a.0 <= b.0
+}
+
+/// The left fold of the smooth min with blend width `k` over the children's values (the
+/// smooth max when `union`). NaN without children.
+#[inline]
+pub(super) fn smooth_fold<const D: usize>(
+    mut values: impl Iterator<Item = ValueGrad<D>>,
+    k: f64,
+    union: bool,
+) -> ValueGrad<D> {
+    let sgn = if union { -1.0 } else { 1.0 };
+    let Some((f, g)) = values.next() else {
+        return (f64::NAN, Vector::<D>::zeros());
+    };
+    let (mut f, mut g) = (sgn * f, g * sgn);
+    for (fb, gb) in values {
+        let (fb, gb) = (sgn * fb, gb * sgn);
+        let (m, h) = smooth_min(f, fb, k);
+        (f, g) = (m, g * h + gb * (1.0 - h));
+    }
+    (sgn * f, g * sgn)
+}
+
+/// `a` minus `b`: `min(f_a, -f_b)` with the active side's gradient.
+#[inline]
+pub(super) fn difference<const D: usize>(fa: ValueGrad<D>, fb: ValueGrad<D>) -> ValueGrad<D> {
+    let fb = neg(fb);
+    if fa.0 <= fb.0 {
+        fa
+    } else {
+        fb
+    }
+}
+
 #[inline]
 pub(super) fn smooth_min(a: f64, b: f64, k: f64) -> (f64, f64) {
     if k <= 0.0 {
@@ -192,21 +245,15 @@ impl<const D: usize> Shape<D> {
                 half_length.map(|h| h.get(p)),
             ),
             Shape::Capsule { a, b, radius } => primitives::capsule(x, &r(a), &r(b), radius.get(p)),
-            Shape::Union(children) => Self::fold(children, x, p, |a, b| a.0 >= b.0),
-            Shape::Intersection(children) => Self::fold(children, x, p, |a, b| a.0 <= b.0),
+            Shape::Union(children) => pick(children.iter().map(|c| c.eval(x, p)), max_first),
+            Shape::Intersection(children) => pick(children.iter().map(|c| c.eval(x, p)), min_first),
             Shape::SmoothIntersection { children, k } => {
-                Self::smooth_fold(children, x, p, k.get(p), false)
+                smooth_fold(children.iter().map(|c| c.eval(x, p)), k.get(p), false)
             }
-            Shape::SmoothUnion { children, k } => Self::smooth_fold(children, x, p, k.get(p), true),
-            Shape::Difference(a, b) => {
-                let fa = a.eval(x, p);
-                let fb = neg(b.eval(x, p));
-                if fa.0 <= fb.0 {
-                    fa
-                } else {
-                    fb
-                }
+            Shape::SmoothUnion { children, k } => {
+                smooth_fold(children.iter().map(|c| c.eval(x, p)), k.get(p), true)
             }
+            Shape::Difference(a, b) => difference(a.eval(x, p), b.eval(x, p)),
             Shape::Complement(s) => neg(s.eval(x, p)),
             Shape::Translate { offset, shape } => shape.eval(&(x - r(offset)), p),
             Shape::Rotate {
@@ -222,40 +269,6 @@ impl<const D: usize> Shape<D> {
             }
             Shape::Expr(e) => e.eval(x, p),
         }
-    }
-
-    /// Pick among the children's values the one `keep_first(a, b)` prefers (max or min);
-    /// the gradient is the active child's.
-    fn fold(
-        children: &[Shape<D>],
-        x: &Vector<D>,
-        p: &[f64],
-        keep_first: impl Fn(&ValueGrad<D>, &ValueGrad<D>) -> bool,
-    ) -> ValueGrad<D> {
-        let mut it = children.iter().map(|c| c.eval(x, p));
-        let first = it.next().unwrap_or((f64::NAN, Vector::<D>::zeros()));
-        it.fold(first, |a, b| if keep_first(&a, &b) { a } else { b })
-    }
-
-    /// Left fold of the smooth min (or smooth max when `union`).
-    fn smooth_fold(
-        children: &[Shape<D>],
-        x: &Vector<D>,
-        p: &[f64],
-        k: f64,
-        union: bool,
-    ) -> ValueGrad<D> {
-        let sgn = if union { -1.0 } else { 1.0 };
-        let mut it = children.iter().map(|c| {
-            let (f, g) = c.eval(x, p);
-            (sgn * f, g * sgn)
-        });
-        let first = it.next().unwrap_or((f64::NAN, Vector::<D>::zeros()));
-        let (f, g) = it.fold(first, |(fa, ga), (fb, gb)| {
-            let (f, h) = smooth_min(fa, fb, k);
-            (f, ga * h + gb * (1.0 - h))
-        });
-        (sgn * f, g * sgn)
     }
 
     /// A box containing `{f > -eps}`, `None` if unknown or unbounded. Relies on the

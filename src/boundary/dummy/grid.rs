@@ -228,25 +228,15 @@ impl<const D: usize> PointGrid<D> {
                         lo, n, head, next, ..
                     } => {
                         if let Some(c) = Self::dense_index(lo, n, &k) {
-                            let mut j = head[c];
-                            while j != NONE {
-                                let ju = j as usize;
-                                let d2 = (points[ju] - x).norm_squared();
-                                if d2 < r2 && !visit(ju, d2) {
-                                    return false;
-                                }
-                                j = next[ju];
+                            if !visit_chain(head[c], next, points, x, r2, &mut visit) {
+                                return false;
                             }
                         }
                     }
                     Storage::Hash(map) => {
                         if let Some(list) = map.get(&k) {
-                            for &j in list {
-                                let j = j as usize;
-                                let d2 = (points[j] - x).norm_squared();
-                                if d2 < r2 && !visit(j, d2) {
-                                    return false;
-                                }
+                            if !visit_ids(list, points, x, r2, &mut visit) {
+                                return false;
                             }
                         }
                     }
@@ -256,16 +246,12 @@ impl<const D: usize> PointGrid<D> {
             let mut d = 0;
             loop {
                 if d == D {
-                    if let Storage::Dense { outside, .. } = &self.storage {
-                        for &j in outside {
-                            let j = j as usize;
-                            let d2 = (points[j] - x).norm_squared();
-                            if d2 < r2 && !visit(j, d2) {
-                                return false;
-                            }
+                    return match &self.storage {
+                        Storage::Dense { outside, .. } => {
+                            visit_ids(outside, points, x, r2, &mut visit)
                         }
-                    }
-                    return true;
+                        Storage::Hash(_) => true,
+                    };
                 }
                 off[d] += 1;
                 if off[d] <= reach {
@@ -276,9 +262,7 @@ impl<const D: usize> PointGrid<D> {
             }
         }
     }
-}
 
-impl<const D: usize> PointGrid<D> {
     /// [`PointGrid::scan`] of a dense grid when the radius is at most one cell: the
     /// `3^D` cells around `base`, in the general scan's order (the odometer, axis 0
     /// fastest, then the points outside the box), with the cell indices stepped by strides
@@ -301,17 +285,6 @@ impl<const D: usize> PointGrid<D> {
             unreachable!("a dense grid")
         };
         let base = self.key(x);
-        let mut visit_list = |mut j: u32| {
-            while j != NONE {
-                let ju = j as usize;
-                let d2 = (points[ju] - x).norm_squared();
-                if d2 < r2 && !visit(ju, d2) {
-                    return false;
-                }
-                j = next[ju];
-            }
-            true
-        };
         // Per axis: the cell offset from `base` of -1, 0, 1 when inside the box.
         let mut stride = [0usize; D];
         let mut s = 1usize;
@@ -336,7 +309,7 @@ impl<const D: usize> PointGrid<D> {
                     }
                 }
             }
-            if ok && !visit_list(head[idx]) {
+            if ok && !visit_chain(head[idx], next, points, x, r2, visit) {
                 return false;
             }
             for o in off.iter_mut() {
@@ -348,15 +321,49 @@ impl<const D: usize> PointGrid<D> {
             }
             break;
         }
-        for &j in outside {
-            let j = j as usize;
-            let d2 = (points[j] - x).norm_squared();
-            if d2 < r2 && !visit(j, d2) {
-                return false;
-            }
-        }
-        true
+        visit_ids(outside, points, x, r2, visit)
     }
+}
+
+/// `visit(j, d2)` for the points of a cell's linked list from `j` closer than `sqrt(r2)`
+/// to `x`, while it returns true; false if stopped.
+#[inline]
+fn visit_chain<const D: usize>(
+    mut j: u32,
+    next: &[u32],
+    points: &[Vector<D>],
+    x: &Vector<D>,
+    r2: f64,
+    visit: &mut impl FnMut(usize, f64) -> bool,
+) -> bool {
+    while j != NONE {
+        let ju = j as usize;
+        let d2 = (points[ju] - x).norm_squared();
+        if d2 < r2 && !visit(ju, d2) {
+            return false;
+        }
+        j = next[ju];
+    }
+    true
+}
+
+/// [`visit_chain`] for the points `ids`, in order.
+#[inline]
+fn visit_ids<const D: usize>(
+    ids: &[u32],
+    points: &[Vector<D>],
+    x: &Vector<D>,
+    r2: f64,
+    visit: &mut impl FnMut(usize, f64) -> bool,
+) -> bool {
+    for &j in ids {
+        let j = j as usize;
+        let d2 = (points[j] - x).norm_squared();
+        if d2 < r2 && !visit(j, d2) {
+            return false;
+        }
+    }
+    true
 }
 
 #[cfg(test)]
