@@ -78,17 +78,17 @@ impl Default for AmgParams {
     }
 }
 
-/// One level's matrix: diagonal apart, each row's strictly lower entries first, then the
-/// strictly upper ones.
+/// One level's matrix in compressed rows, each row ordered: its strictly lower entries, the
+/// diagonal entry, its strictly upper entries (the order the MPS assembly produces, so
+/// that the fine level is a plain copy).
 #[derive(Clone, Debug, Default)]
 struct LevelMat {
     n: usize,
-    /// Row `i` is `ptr[i]..ptr[i + 1]`; its lower part ends at `mid[i]`.
+    /// Row `i` is `ptr[i]..ptr[i + 1]`; its diagonal entry is at `dpos[i]`.
     ptr: Vec<usize>,
-    mid: Vec<usize>,
+    dpos: Vec<usize>,
     col: Vec<u32>,
     val: Vec<f64>,
-    diag: Vec<f64>,
     inv_diag: Vec<f64>,
 }
 
@@ -97,11 +97,15 @@ impl LevelMat {
         self.n = n;
         self.ptr.clear();
         self.ptr.push(0);
-        self.mid.clear();
+        self.dpos.clear();
         self.col.clear();
         self.val.clear();
-        self.diag.clear();
         self.inv_diag.clear();
+    }
+
+    /// The diagonal entry of row `i`.
+    fn diag(&self, i: usize) -> f64 {
+        self.val[self.dpos[i]]
     }
 
     /// Copies `a`; `false` if a row has no (or more than one) diagonal entry, a
@@ -113,88 +117,104 @@ impl LevelMat {
 
     /// [`LevelMat::copy_from`], and with `greedy = Some((theta, dd, size, agg))` the
     /// [`greedy`] aggregation of `a` in the same pass (each row right after its copy);
-    /// returns the number of aggregates (0 without `greedy`).
+    /// returns the number of aggregates (0 without `greedy`). A row already in the
+    /// level's order (lower, diagonal, upper: any row with ascending columns) is copied as
+    /// a block; any other is reordered.
     fn copy_and_aggregate(
         &mut self,
         a: &CsrMatrix,
         mut greedy: Option<(f64, f64, usize, &mut Vec<u32>)>,
     ) -> Option<usize> {
         let n = a.n;
+        let nnz = a.nnz();
+        let rp = &a.row_ptr;
+        if rp.len() != n + 1 || rp[0] != 0 || rp[n] != nnz || a.val.len() != nnz {
+            return None;
+        }
         let mut nc = 0u32;
         if let Some((_, _, _, agg)) = greedy.as_mut() {
             agg.clear();
             agg.resize(n, UNSET);
         }
-        let off = a.nnz().checked_sub(n)?;
         self.n = n;
-        // one extra slot at the end: where the diagonal entries are written (and dropped)
-        let sink = off;
         // every slot is written below: only new slots need initialising (no memset)
-        self.col.resize(off + 1, 0);
-        self.val.resize(off + 1, 0.0);
-        for v in [&mut self.ptr, &mut self.mid] {
-            v.clear();
-            v.resize(n + 1, 0);
-        }
-        self.mid.truncate(n);
-        self.diag.clear();
-        self.diag.resize(n, 0.0);
+        self.col.resize(nnz, 0);
+        self.val.resize(nnz, 0.0);
+        self.ptr.clear();
+        self.ptr.extend_from_slice(rp);
+        self.dpos.clear();
+        self.dpos.resize(n, 0);
         self.inv_diag.clear();
         self.inv_diag.resize(n, 0.0);
         let (col, val) = (&mut self.col, &mut self.val);
-        let mut start = 0usize;
-        let mut valid = true;
         for i in 0..n {
-            let (s, e) = (a.row_ptr[i], a.row_ptr[i + 1]);
-            if e <= s {
+            let (s, e) = (rp[i], rp[i + 1]);
+            if e <= s || e > nnz {
                 return None;
             }
-            // count the lower entries, then write lower and upper parts in order, without
-            // branches (the diagonal goes to the sink slot)
             let (cs, vs) = (&a.col[s..e], &a.val[s..e]);
             let nlow: usize = cs.iter().map(|&c| (c < i) as usize).sum();
-            let end = (start + (e - s) - 1).min(off);
-            let (mut lo, mut hi) = (start, start + nlow);
-            let (mut d, mut nd) = (0.0, 0usize);
-            for (&c, &v) in cs.iter().zip(vs) {
-                let low = c < i;
-                let isd = c == i;
-                valid &= c < n;
-                let pos = if isd {
-                    sink
-                } else if low {
-                    lo
-                } else {
-                    hi
+            let ordered = cs[..nlow].iter().fold(true, |ok, &c| ok & (c < i))
+                && cs.get(nlow) == Some(&i)
+                && cs[nlow + 1..]
+                    .iter()
+                    .fold(true, |ok, &c| ok & (c > i) & (c < n));
+            if ordered {
+                for (d, &c) in col[s..e].iter_mut().zip(cs) {
+                    *d = c as u32;
                 }
-                .min(sink);
-                col[pos] = c as u32;
-                val[pos] = v;
-                lo += low as usize;
-                hi += (!low & !isd) as usize;
-                d = if isd { v } else { d };
-                nd += isd as usize;
+                val[s..e].copy_from_slice(vs);
+            } else {
+                let (mut lo, mut hi, mut nd) = (s, s + nlow + 1, 0usize);
+                for (&c, &v) in cs.iter().zip(vs) {
+                    if c >= n {
+                        return None;
+                    }
+                    let pos = if c < i {
+                        lo += 1;
+                        lo - 1
+                    } else if c == i {
+                        nd += 1;
+                        s + nlow
+                    } else {
+                        hi += 1;
+                        hi - 1
+                    };
+                    if pos >= e {
+                        return None;
+                    }
+                    col[pos] = c as u32;
+                    val[pos] = v;
+                }
+                if nd != 1 {
+                    return None;
+                }
             }
-            if nd != 1 || !(d > 0.0 && d.is_finite()) {
+            let d = val[s + nlow];
+            if !(d > 0.0 && d.is_finite()) {
                 return None;
             }
-            self.mid[i] = lo;
-            self.ptr[i + 1] = end;
-            self.diag[i] = d;
+            self.dpos[i] = s + nlow;
             self.inv_diag[i] = 1.0 / d;
-            if let Some((theta, dd, size, agg)) = greedy.as_mut().filter(|_| valid) {
-                let (cs, vs) = (&col[start..end], &val[start..end]);
-                greedy_row(i, cs, vs, d, *theta, *dd, *size, agg, &mut nc);
+            if let Some((theta, dd, size, agg)) = greedy.as_mut() {
+                greedy_row(
+                    i,
+                    &col[s..e],
+                    &val[s..e],
+                    d,
+                    *theta,
+                    *dd,
+                    *size,
+                    agg,
+                    &mut nc,
+                );
             }
-            start = end;
         }
-        col.truncate(off);
-        val.truncate(off);
-        valid.then_some(nc as usize)
+        Some(nc as usize)
     }
 
     fn nnz(&self) -> usize {
-        self.col.len() + self.n
+        self.col.len()
     }
 
     /// `x = ` one forward Gauss-Seidel sweep from `x = 0`, and `r = b - A x`.
@@ -202,7 +222,7 @@ impl LevelMat {
         assert!(x.len() == self.n && b.len() == self.n && r.len() == self.n);
         r.fill(0.0);
         for i in 0..self.n {
-            let (s, m) = (self.ptr[i], self.mid[i]);
+            let (s, m) = (self.ptr[i], self.dpos[i]);
             let (cs, vs) = (&self.col[s..m], &self.val[s..m]);
             let xi = (b[i] - row_dot(cs, vs, x)) * self.inv_diag[i];
             x[i] = xi;
@@ -218,7 +238,7 @@ impl LevelMat {
         assert!(x.len() == self.n && b.len() == self.n);
         for i in 0..self.n {
             let (s, e) = (self.ptr[i], self.ptr[i + 1]);
-            x[i] = (b[i] - row_dot(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
+            x[i] += (b[i] - row_dot(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
         }
     }
 
@@ -229,7 +249,7 @@ impl LevelMat {
         assert!(x.len() == self.n && b.len() == self.n);
         for i in (0..self.n).rev() {
             let (s, e) = (self.ptr[i], self.ptr[i + 1]);
-            x[i] = (b[i] - sparse_dot_rev(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
+            x[i] += (b[i] - sparse_dot_rev(&self.col[s..e], &self.val[s..e], x)) * self.inv_diag[i];
         }
     }
 
@@ -238,7 +258,7 @@ impl LevelMat {
         assert!(x.len() == self.n && b.len() == self.n && r.len() == self.n);
         for i in 0..self.n {
             let (s, e) = (self.ptr[i], self.ptr[i + 1]);
-            r[i] = b[i] - self.diag[i] * x[i] - row_dot(&self.col[s..e], &self.val[s..e], x);
+            r[i] = b[i] - row_dot(&self.col[s..e], &self.val[s..e], x);
         }
     }
 }
@@ -278,8 +298,8 @@ fn pair(m: &LevelMat, theta: f64, dd: f64, agg: &mut Vec<u32>) -> usize {
     agg.clear();
     agg.resize(n, UNSET);
     for (i, g) in agg.iter_mut().enumerate() {
-        let off: f64 = m.val[m.ptr[i]..m.ptr[i + 1]].iter().map(|v| v.abs()).sum();
-        if m.diag[i] >= dd * off {
+        let (s, e) = (m.ptr[i], m.ptr[i + 1]);
+        if m.diag(i) >= dd * off_diagonal_sum(i, &m.col[s..e], &m.val[s..e]) {
             *g = NONE;
         }
     }
@@ -343,7 +363,7 @@ fn greedy(m: &LevelMat, theta: f64, dd: f64, size: usize, agg: &mut Vec<u32>) ->
             i,
             &m.col[s..e],
             &m.val[s..e],
-            m.diag[i],
+            m.diag(i),
             theta,
             dd,
             size,
@@ -354,7 +374,17 @@ fn greedy(m: &LevelMat, theta: f64, dd: f64, size: usize, agg: &mut Vec<u32>) ->
     nc as usize
 }
 
-/// The step of [`greedy`] for row `i` (off-diagonal entries `cs`, `vs`, diagonal `d`).
+/// `sum_j |a_ij|` over the off-diagonal entries of row `i` (columns `cs`, values `vs`).
+#[inline]
+fn off_diagonal_sum(i: usize, cs: &[u32], vs: &[f64]) -> f64 {
+    cs.iter()
+        .zip(vs)
+        .map(|(&c, &v)| if c as usize == i { 0.0 } else { v.abs() })
+        .sum()
+}
+
+/// The step of [`greedy`] for row `i` (entries `cs`, `vs`, the diagonal `d` among them).
+/// The diagonal is never a candidate: it is positive, so `-a_ii` is below the threshold.
 #[inline]
 #[allow(clippy::too_many_arguments)]
 fn greedy_row(
@@ -373,12 +403,8 @@ fn greedy_row(
         return;
     }
     let k = size.clamp(1, K + 1) - 1;
-    let (mut off, mut maxneg) = (0.0f64, 0.0f64);
-    for &v in vs {
-        off += v.abs();
-        maxneg = maxneg.max(-v);
-    }
-    if d >= dd * off {
+    let maxneg = vs.iter().fold(0.0f64, |m, &v| m.max(-v));
+    if d >= dd * off_diagonal_sum(i, cs, vs) {
         agg[i] = NONE;
         return;
     }
@@ -473,11 +499,9 @@ fn galerkin(
             w.row_col.resize(bound, 0);
         }
         let mut len = 0usize;
-        let mut d = 0.0;
         let ci32 = ci as u32;
         for &i in members {
             let i = i as usize;
-            d += a.diag[i];
             let (s, e) = (a.ptr[i], a.ptr[i + 1]);
             // four accumulator lanes per coarse column (entry k to lane k mod 4), so that
             // consecutive fine entries of the same aggregate do not wait on each other
@@ -500,14 +524,16 @@ fn galerkin(
         take(dummy);
         let row = &w.row_col[..len];
         for &c in row {
-            if c == ci32 {
-                d += take(c);
-            } else if c < ci32 {
+            if c < ci32 {
                 out.col.push(c);
                 out.val.push(take(c));
             }
         }
-        out.mid.push(out.col.len());
+        // the members' own diagonal entries are in the aggregate's column
+        let d = take(ci32);
+        out.dpos.push(out.col.len());
+        out.col.push(ci32);
+        out.val.push(d);
         for &c in row {
             if c > ci32 && c != dummy {
                 out.col.push(c);
@@ -519,7 +545,6 @@ fn galerkin(
             w.acc.fill(0.0);
             return false;
         }
-        out.diag.push(d);
         out.inv_diag.push(1.0 / d);
     }
     true
@@ -542,8 +567,7 @@ impl DenseCholesky {
         self.l.clear();
         self.l.resize(n * n, 0.0);
         for i in 0..n {
-            self.l[i * n + i] = m.diag[i];
-            for k in m.ptr[i]..m.mid[i] {
+            for k in m.ptr[i]..=m.dpos[i] {
                 self.l[i * n + m.col[k] as usize] = m.val[k];
             }
         }
@@ -563,7 +587,7 @@ impl DenseCholesky {
                     // without a Dirichlet particle and no compressibility). Replace it by
                     // the diagonal (Kershaw's fix, as in IC(0)): the coarse solve is then
                     // approximate but the preconditioner stays positive definite.
-                    let aii = m.diag[i];
+                    let aii = m.diag(i);
                     if s <= 1e-12 * aii {
                         s = aii;
                         self.pivot_fixes += 1;
