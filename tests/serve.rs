@@ -264,7 +264,7 @@ fn free_running_frames_and_parameter_change() {
     // The change was stepped at once on the estimate of C_m; the exact values follow from
     // the refresh thread, and no step waits for them (`when_ready` under serve).
     assert!(
-        st["last_update"]["nodes_estimated"].as_u64().unwrap() > 0,
+        st["wall_updates"]["estimated_steps"].as_u64().unwrap() > 0,
         "{st}"
     );
     let t_exact = Instant::now();

@@ -51,6 +51,22 @@ fn grid(r: &Runner<2>) -> u64 {
     r.simulation().correction().unwrap().fingerprint()
 }
 
+/// Particles within the kernel's reach of the wall whose `C` is not the grid's value at
+/// their position (those that read the estimate where the old wall was as far away).
+fn shifted_reads(r: &Runner<2>) -> usize {
+    let sim = r.simulation();
+    let (grid, re) = (sim.correction().unwrap(), sim.settings().re);
+    sim.particles()
+        .position
+        .iter()
+        .zip(sim.wall_samples())
+        .filter(|(x, w)| {
+            (0.0..re).contains(&w.distance)
+                && (sim.correction_at(x).unwrap() - grid.eval(x)).abs() > 1e-9
+        })
+        .count()
+}
+
 fn positions(r: &Runner<2>) -> Vec<u64> {
     let p = &r.simulation().particles().position;
     p.iter()
@@ -73,6 +89,7 @@ fn lagged_refresh_arrives_after_the_lag_with_the_blocking_values() {
     let exact = blocking_grid();
     let mut r = changed("lagged");
     let before = grid(&r);
+    assert_ne!(before, exact, "the change moved no node");
     for k in 0..LAG {
         r.step().unwrap();
         let w = r.wall_stats();
@@ -82,17 +99,22 @@ fn lagged_refresh_arrives_after_the_lag_with_the_blocking_values() {
             "step {k} after the change"
         );
         assert_eq!(w.exact_arrivals, 0);
-        assert!(w.estimated_nodes > 0);
-        assert!(r.last_update().unwrap().nodes_estimated > 0);
-        assert_ne!(grid(&r), before, "the estimate moved no node");
-        assert_ne!(grid(&r), exact, "the exact values arrived early");
+        // The grid is the last exact one, which the particles near the moved piston read
+        // where the old wall was as far away; the stepping thread writes no node.
+        assert_eq!(grid(&r), before, "the exact values arrived early");
+        assert!(
+            shifted_reads(&r) > 0,
+            "step {k}: no particle reads the estimate"
+        );
     }
     r.step().unwrap();
     let w = r.wall_stats().clone();
     eprintln!("{w:?}");
     assert_eq!(w.correction, CorrectionSource::Exact);
     assert_eq!((w.exact_arrivals, w.estimated_steps), (1, LAG));
+    assert!(w.estimated_nodes > 0, "the refresh found no moved node");
     assert_eq!(grid(&r), exact, "the merged grid is not the blocking run's");
+    assert_eq!(shifted_reads(&r), 0, "the exact grid is read shifted");
     assert!(
         w.last_estimate_gap > 0.0 && w.last_estimate_gap < 0.2,
         "{w:?}"
@@ -222,20 +244,19 @@ fn circle(dr: f64, seed: u64, how: Grid) -> Runner<2> {
     runner
 }
 
-/// RMS difference of `C_m` between two grids over the nodes in front of `b`'s wall within
-/// `0.5 l .. 2 l` of it, where the wall terms weigh it most.
+/// RMS difference of the `C` two runs read (`Simulation::correction_at`: the estimate
+/// reads its grid where the old wall was as far away) at the grid nodes in front of `b`'s
+/// wall within `0.5 l .. 2 l` of it, where the wall terms weigh it most.
 fn rms_difference(a: &Runner<2>, b: &Runner<2>) -> f64 {
     use imps::geometry::ImplicitField;
-    let wall = b.simulation().wall();
-    let l = b.simulation().settings().spacing;
-    let (ga, gb) = (
-        a.simulation().correction().unwrap(),
-        b.simulation().correction().unwrap(),
-    );
+    let (sa, sb) = (a.simulation(), b.simulation());
+    let wall = sb.wall();
+    let l = sb.settings().spacing;
     let (mut sum, mut n) = (0.0, 0);
-    for ((x, ca), (_, cb)) in ga.nodes().zip(gb.nodes()) {
+    for (x, _) in sb.correction().unwrap().nodes() {
         let (d, _) = wall.distance_normal(&x);
         if wall.value(&x) > 0.0 && (0.5 * l..2.0 * l).contains(&d) {
+            let (ca, cb) = (sa.correction_at(&x).unwrap(), sb.correction_at(&x).unwrap());
             sum += (ca - cb).powi(2);
             n += 1;
         }
@@ -300,25 +321,18 @@ fn the_estimate_band_misses_no_node_a_full_scan_finds() {
         let h = scene.case.wall.correction.grid_spacing * l;
         let band = (re, re + 2.0 * h);
         let order = grid.distance_order();
-        let banded = grid.estimate(&signed, band, 0.0, &order);
-        let all = grid.estimate(&signed, (f64::INFINITY, f64::INFINITY), 0.0, &order);
-        let found: std::collections::HashSet<usize> = banded.ids.iter().copied().collect();
+        let banded = grid.moved(&signed, band, 0.0, &order);
+        let all = grid.moved(&signed, (f64::INFINITY, f64::INFINITY), 0.0, &order);
+        let nodes: Vec<_> = grid.nodes().map(|(x, _)| x).collect();
+        let found: std::collections::HashSet<usize> = banded.iter().copied().collect();
         let mut missed = 0;
-        for (id, &s) in all.ids.iter().zip(&all.distances) {
+        for id in &all {
+            let s = signed(&nodes[*id]).0;
             if s > -band.0 && s < band.1 && !found.contains(id) {
                 missed += 1;
             }
         }
-        assert!(
-            banded.ids.len() > 100,
-            "{param}: {} nodes",
-            banded.ids.len()
-        );
-        assert_eq!(
-            missed,
-            0,
-            "{param}: {missed} nodes missed of {}",
-            all.ids.len()
-        );
+        assert!(banded.len() > 100, "{param}: {} nodes", banded.len());
+        assert_eq!(missed, 0, "{param}: {missed} nodes missed of {}", all.len());
     }
 }

@@ -275,16 +275,7 @@ impl<const D: usize> CorrectionGrid<D> {
         }
     }
 
-    /// Give the nodes `ids` the values (and distances) of `other`, a grid of the same
-    /// layout: what undoes an estimate written into a copy of `other`.
-    pub fn copy_nodes(&mut self, other: &Self, ids: &[usize]) {
-        for &idx in ids {
-            self.values[idx] = other.values[idx];
-            self.node_distance[idx] = other.node_distance[idx];
-        }
-    }
-
-    /// Write node values computed by [`CorrectionGrid::region_values`] or [`CorrectionGrid::estimate`].
+    /// Write node values computed by [`CorrectionGrid::region_values`].
     pub fn apply(&mut self, v: &NodeValues) {
         for ((&idx, val), &s) in v.ids.iter().zip(&v.values).zip(&v.distances) {
             self.values[idx] = *val;
@@ -320,42 +311,36 @@ impl<const D: usize> CorrectionGrid<D> {
         self.node_values(wall, &distance, &ctx, ids)
     }
 
-    /// The immediate estimate for a changed wall: each node whose signed distance moved by
-    /// more than `tolerance`, and that lies in the band `-back < s < front` of the wall
-    /// before or after, takes this grid's value at the point `x' = x + (s - s_m) n` whose
-    /// distance to the wall this grid was computed for is the node's new distance `s`
-    /// (`s_m` the old one). `C` depends on the distance and the wall's curvature (Kanetsuki
-    /// & Nakata, Sec. 2.2), and the curvature near `x'` is the old wall's near `x`: exact
-    /// for a wall moved along its normal without bending (a translated plane, a circle's
-    /// centre moved along the normal), close for small changes of curvature (a radius step
-    /// of 0.5%: see `docs/method.md`).
+    /// The nodes a changed wall moved: those whose signed distance changed by more than
+    /// `tolerance` and that lie in the band `-back < s < front` of the wall before or
+    /// after (what a refresh recomputes around; until it is done the steps read this grid
+    /// where the earlier wall was as far away, `mps::models::wall_weight::Corrected::made_for`).
     ///
     /// Only the nodes the wall can have reached are evaluated: first those in the old band,
     /// then, while the largest shift `|s - s_m|` found so far grows, those within
     /// `1.5 max|s - s_m| + h` beyond it (a distance changes by at most the walls'
     /// separation, which the nodes nearest the wall see). A wall that appears where none was
-    /// near is not seen here; [`CorrectionGrid::flipped`] finds it for the refresh.
+    /// near is not seen here; [`CorrectionGrid::flipped`] finds it.
     ///
     /// `signed` gives the changed wall's signed distance (negative behind it) and normal.
     ///
     /// `order` is [`CorrectionGrid::distance_order`] of this grid: the nodes within a
     /// margin of the band are a run of it, found by bisection instead of a pass over every
-    /// node. (The values come in the order of the nodes' distances: a set of nodes, each
-    /// written once, whatever its order.)
-    pub fn estimate<G>(
+    /// node. The nodes come in the order of their distances.
+    pub fn moved<G>(
         &self,
         signed: &G,
         (back, front): (f64, f64),
         tolerance: f64,
         order: &[u32],
-    ) -> NodeValues
+    ) -> Vec<usize>
     where
         G: Fn(&Vector<D>) -> (f64, Vector<D>) + Sync,
     {
         let within = |s: f64, m: f64| s > -back - m && s < front + m;
         let mut seen = vec![false; self.values.len()];
         let (mut margin, mut shift) = (-1.0f64, 0.0f64);
-        let mut v = NodeValues::default();
+        let mut moved = Vec::new();
         let nd = &self.node_distance;
         loop {
             let m = margin.max(0.0);
@@ -370,34 +355,20 @@ impl<const D: usize> CorrectionGrid<D> {
                 break;
             }
             ids.iter().for_each(|&i| seen[i] = true);
-            let out: Vec<(usize, f64, Option<FlatWallValues>)> = ids
+            let out: Vec<(usize, f64)> = ids
                 .into_par_iter()
-                .map(|idx| {
-                    let x = self.node(idx);
-                    let (s, n) = signed(&x);
-                    let diff = s - self.node_distance[idx];
-                    let value = if !(within(s, 0.0) || within(self.node_distance[idx], 0.0))
-                        || diff.abs() <= tolerance
-                    {
-                        None
-                    } else if !diff.is_finite() || n.norm_squared() == 0.0 {
-                        // No distance to move by: the flat wall's value.
-                        Some(FlatWallValues::ones())
-                    } else {
-                        Some(self.eval_all(&(x + n * diff)))
-                    };
-                    (idx, s, value)
-                })
+                .map(|idx| (idx, signed(&self.node(idx)).0))
                 .collect();
-            for (idx, s, value) in out {
-                let diff = (s - self.node_distance[idx]).abs();
+            for (idx, s) in out {
+                let old = nd[idx];
+                let diff = (s - old).abs();
                 if diff.is_finite() {
                     shift = shift.max(diff);
                 }
-                if let Some(val) = value {
-                    v.ids.push(idx);
-                    v.values.push(val);
-                    v.distances.push(s);
+                // (NaN compares false: a node without a distance counts as moved.)
+                let within_tolerance = diff <= tolerance;
+                if (within(s, 0.0) || within(old, 0.0)) && !within_tolerance {
+                    moved.push(idx);
                 }
             }
             let needed = 1.5 * shift + self.h;
@@ -406,11 +377,11 @@ impl<const D: usize> CorrectionGrid<D> {
             }
             margin = needed;
         }
-        v
+        moved
     }
 
     /// The nodes with a finite or infinite (not NaN) distance, by increasing signed
-    /// distance: what [`CorrectionGrid::estimate`] looks its bands up in.
+    /// distance: what [`CorrectionGrid::moved`] looks its bands up in.
     pub fn distance_order(&self) -> Vec<u32> {
         let nd = &self.node_distance;
         let mut order: Vec<u32> = (0..nd.len() as u32)
@@ -422,8 +393,8 @@ impl<const D: usize> CorrectionGrid<D> {
 
     /// The nodes on the other side of the changed `wall` than this grid's: where a wall
     /// appeared far from every wall of this grid (or vanished), which
-    /// [`CorrectionGrid::estimate`] does not look for. One evaluation of `f` per node
-    /// outside the band `-back < s_m < front` (the nodes inside it are the estimate's).
+    /// [`CorrectionGrid::moved`] does not look for. One evaluation of `f` per node
+    /// outside the band `-back < s_m < front` (the nodes inside it are [`CorrectionGrid::moved`]'s).
     pub fn flipped<F: ImplicitField<D>>(&self, wall: &F, (back, front): (f64, f64)) -> Vec<usize> {
         (0..self.values.len())
             .into_par_iter()
@@ -436,21 +407,6 @@ impl<const D: usize> CorrectionGrid<D> {
                 f.is_finite() && (f > 0.0) != (old > 0.0)
             })
             .collect()
-    }
-
-    /// How far this grid's wall number density is from `other`'s (of the same geometry):
-    /// the largest `|C - C_other| W(s)` over the nodes in front of the wall (`s` the
-    /// distance `other` is for), over the flat wall's `W(0)`. `C` alone is no measure far
-    /// from the wall, where `W` and so the weight of `C` vanish.
-    pub fn max_gap(&self, other: &Self, table: &FlatWallTable) -> f64 {
-        let w0 = table.density(0.0);
-        self.values
-            .iter()
-            .zip(&other.values)
-            .zip(&other.node_distance)
-            .filter(|(_, &s)| s >= 0.0 && s < table.re())
-            .map(|((a, b), &s)| (a.density - b.density).abs() * table.density(s) / w0)
-            .fold(0.0, f64::max)
     }
 
     /// The box of the grid.
@@ -588,8 +544,8 @@ impl<const D: usize> CorrectionGrid<D> {
     }
 }
 
-/// Values of some grid nodes (from [`CorrectionGrid::region_values`] or
-/// [`CorrectionGrid::estimate`]): node index, ratios, and the signed distance they are for.
+/// Values of some grid nodes (from [`CorrectionGrid::region_values`]): node index,
+/// ratios, and the signed distance they are for.
 #[derive(Clone, Debug, Default)]
 pub struct NodeValues {
     pub ids: Vec<usize>,

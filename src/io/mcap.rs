@@ -85,7 +85,7 @@ const WALL_UPDATE_SCHEMA: &str = r#"{
                "description": "every parameter after the change, as [name, value]"},
     "nodes_recomputed": {"type": "integer", "description": "C_m grid nodes recomputed (0: none, or the flat model)"},
     "recompute_seconds": {"type": "number"},
-    "nodes_estimated": {"type": "integer", "description": "C_m grid nodes given the immediate estimate while the exact values are refreshed off the stepping thread"}
+    "nodes_estimated": {"type": "integer", "description": "C_m grid nodes the last refresh merged before this change found moved (the estimate itself is read at the particles while the exact values are refreshed off the stepping thread)"}
   }
 }"#;
 

@@ -116,6 +116,9 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     /// Shared with saved states ([`SimState`]); copied on write when a wall change
     /// refreshes it while a saved state still holds it.
     correction: Option<Arc<CorrectionGrid<D>>>,
+    /// The wall `correction` was made for and the tolerance, while the wall has moved on
+    /// from it ([`Simulation::set_correction_from`]).
+    correction_from: Option<(F, f64)>,
     particles: Particles<D>,
     wall_samples: Vec<WallSample<D>>,
     /// Last wall evaluation per particle, to skip particles certainly far from the wall.
@@ -195,6 +198,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             constants,
             table,
             correction,
+            correction_from: None,
             particles,
             wall_samples: vec![WallSample::far(); n],
             wall_cache: WallCache::default(),
@@ -291,6 +295,41 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             .into_par_iter()
             .map(|i| gradient.at(i))
             .collect()
+    }
+
+    /// The `C_m` grid is read as made for the wall `from` (an earlier state of this
+    /// wall), particles whose distance to it differs from their distance to the wall by
+    /// more than `tolerance` where that wall was as far away
+    /// ([`crate::mps::models::wall_weight::Corrected::made_for`]); `None`: the grid is
+    /// this wall's. Takes effect with the next wall samples (those of
+    /// [`Simulation::move_wall`], [`Simulation::set_correction`], or the next step).
+    pub fn set_correction_from(&mut self, from: Option<(F, f64)>) {
+        self.correction_from = from;
+    }
+
+    /// The wall the `C_m` grid is read as made for, when it is not the wall itself.
+    pub fn correction_from(&self) -> Option<&(F, f64)> {
+        self.correction_from.as_ref()
+    }
+
+    /// The correction `C` a particle at `x` reads (the corrected model with its grid;
+    /// `None` otherwise): the grid's value at `x`, or, while the grid is read as made for
+    /// an earlier wall ([`Simulation::set_correction_from`]), at the point where that wall
+    /// was as far away. 1 beyond the kernel's reach.
+    pub fn correction_at(&self, x: &Vector<D>) -> Option<f64> {
+        let grid = self.correction.as_deref()?;
+        let s = &self.settings;
+        let (est, tol, terms) = (s.distance, 1e-6 * s.spacing, s.correction_terms);
+        let (d, normal) = wall_terms::wall_distance(&self.wall, x, est, tol);
+        let model = Corrected::new(&self.table, grid, terms);
+        let sample = match &self.correction_from {
+            Some((old, tolerance)) => {
+                let distance = |y: &Vector<D>| wall_terms::wall_distance(old, y, est, tol).0;
+                model.made_for(&distance, *tolerance).sample(x, d, normal)
+            }
+            None => model.sample(x, d, normal),
+        };
+        Some(sample.correction)
     }
 
     /// Replace the wall (a parameter changed) together with its recomputed `C_m` grid;
@@ -425,10 +464,19 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         // The wall-weight model (the corrected one falls back to the flat table while it
         // has no grid).
         let kind = s.wall_model;
+        let from = self.correction_from.as_ref();
         self.timers.time("wall", || match (kind, corr) {
             (WallModelKind::Corrected, Some(grid)) => {
                 let model = Corrected::new(table, grid, all);
-                fill_wall_samples(&model, wall, est, tol, pos, cache, out)
+                match from {
+                    Some((old, tolerance)) => {
+                        let distance =
+                            |x: &Vector<D>| wall_terms::wall_distance(old, x, est, tol).0;
+                        let model = model.made_for(&distance, *tolerance);
+                        fill_wall_samples(&model, wall, est, tol, pos, cache, out)
+                    }
+                    None => fill_wall_samples(&model, wall, est, tol, pos, cache, out),
+                }
             }
             (WallModelKind::Flat | WallModelKind::Corrected, _) => {
                 fill_wall_samples(&Flat::new(table), wall, est, tol, pos, cache, out)
@@ -1230,6 +1278,14 @@ impl<const D: usize> Simulation<D, crate::geometry::Wall<D>> {
                 .map(|(d, v)| (d.name.clone(), v))
                 .collect(),
             correction: self.correction.clone(),
+            correction_from: self.correction_from.as_ref().map(|(w, tol)| {
+                let params = w
+                    .params()
+                    .iter()
+                    .map(|(d, v)| (d.name.clone(), v))
+                    .collect();
+                (params, *tol)
+            }),
             refresh: Default::default(),
         }
     }
@@ -1271,7 +1327,20 @@ impl<const D: usize> Simulation<D, crate::geometry::Wall<D>> {
         if !(state.dt.is_finite() && state.dt > 0.0) {
             return Err(StateError::Inconsistent(format!("dt = {}", state.dt)));
         }
+        let from = match state.correction_from {
+            Some((params, tol)) => {
+                let mut w = wall.clone();
+                for (name, v) in &params {
+                    w.set_param(name, *v).map_err(|e| {
+                        StateError::Inconsistent(format!("the C_m grid's wall parameter: {e}"))
+                    })?;
+                }
+                Some((w, tol))
+            }
+            None => None,
+        };
         let mut sim = Self::with_workspace(settings, wall, state.correction, state.particles);
+        sim.correction_from = from;
         sim.wall_samples = state.wall_samples;
         sim.step = state.step;
         sim.time = state.time;

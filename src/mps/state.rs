@@ -15,7 +15,7 @@ use super::Particles;
 use crate::boundary::corrected::GridParts;
 use crate::boundary::dummy::DummyParticles;
 use crate::boundary::{CorrectionGrid, FlatWallValues};
-use crate::geometry::{Aabb, Vector, MAX_SURFACES};
+use crate::geometry::{Vector, MAX_SURFACES};
 use crate::wall_driver::{PendingRefresh, RefreshState};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -33,6 +33,10 @@ pub struct SimState<const D: usize> {
     pub params: Vec<(String, f64)>,
     /// The corrected model's `C_m` grid (shared with the simulation, not copied).
     pub correction: Option<Arc<CorrectionGrid<D>>>,
+    /// The wall parameters `correction` was made for and the tolerance, while the wall has
+    /// moved on from them (the grid is read as that wall's,
+    /// `Simulation::set_correction_from`).
+    pub correction_from: Option<(Vec<(String, f64)>, f64)>,
     /// The wall driver's refresh of `C_m` off the stepping thread: the last exact grid
     /// and the refresh under way (filled by the runner; see `src/wall_driver/refresh.rs`).
     pub refresh: RefreshState<D>,
@@ -47,7 +51,7 @@ pub enum StateError {
 }
 
 /// Format version of [`SimState::to_bytes`].
-const FORMAT: u32 = 3;
+const FORMAT: u32 = 4;
 
 /// The serialised form: every vector flattened.
 #[derive(Serialize, Deserialize)]
@@ -67,7 +71,8 @@ struct Flat {
     wall_samples: Vec<f64>,
     params: Vec<(String, f64)>,
     correction: Option<GridParts>,
-    /// The last exact grid when it differs from `correction` (an estimate is in use).
+    correction_from: Option<(Vec<(String, f64)>, f64)>,
+    /// The last exact grid when it differs from `correction`.
     exact: Option<GridParts>,
     /// The refresh under way.
     refresh_job: Option<FlatRefresh>,
@@ -82,8 +87,6 @@ struct Flat {
 struct FlatRefresh {
     params: Vec<(String, f64)>,
     started: usize,
-    min: Vec<f64>,
-    max: Vec<f64>,
 }
 
 /// Numbers per wall sample: distance, normal, correction and the five sums, then each
@@ -158,6 +161,7 @@ impl<const D: usize> SimState<D> {
             wall_samples: ws,
             params: self.params.clone(),
             correction: self.correction.as_ref().map(|g| g.to_parts()),
+            correction_from: self.correction_from.clone(),
             exact: match (&self.refresh.exact, &self.correction) {
                 (Some(e), Some(g)) if Arc::ptr_eq(e, g) => None,
                 (e, _) => e.as_ref().map(|g| g.to_parts()),
@@ -171,8 +175,6 @@ impl<const D: usize> SimState<D> {
             refresh_job: self.refresh.job.as_ref().map(|j| FlatRefresh {
                 params: j.params.clone(),
                 started: j.started,
-                min: j.region.min.iter().copied().collect(),
-                max: j.region.max.iter().copied().collect(),
             }),
         };
         postcard::to_allocvec(&flat).expect("a state always serialises")
@@ -228,22 +230,10 @@ impl<const D: usize> SimState<D> {
         };
         let correction = grid(f.correction)?;
         let exact = grid(f.exact)?.or_else(|| correction.clone());
-        let job = match f.refresh_job {
-            Some(j) if j.min.len() == D && j.max.len() == D => Some(PendingRefresh {
-                params: j.params,
-                started: j.started,
-                region: Aabb::new(
-                    Vector::<D>::from_column_slice(&j.min),
-                    Vector::<D>::from_column_slice(&j.max),
-                ),
-            }),
-            Some(_) => {
-                return Err(StateError::Inconsistent(
-                    "the refresh region is not of the state's dimension".into(),
-                ))
-            }
-            None => None,
-        };
+        let job = f.refresh_job.map(|j| PendingRefresh {
+            params: j.params,
+            started: j.started,
+        });
         Ok(Self {
             step: f.step,
             time: f.time,
@@ -259,6 +249,7 @@ impl<const D: usize> SimState<D> {
             wall_samples,
             params: f.params,
             correction,
+            correction_from: f.correction_from,
             refresh: RefreshState {
                 exact,
                 job,

@@ -165,7 +165,7 @@ impl<const D: usize> Runner<D> {
         let pre = build::recompute_plan(&setup, &sim);
         let mut driver = build::driver(&setup, &sim, pre.as_ref(), None);
         driver
-            .restore_refresh(refresh, sim.wall(), sim.correction_arc())
+            .restore_refresh(refresh, &sim)
             .map_err(RunError::Wall)?;
         Ok(Self::assemble(scene, setup, sim, driver, None))
     }
@@ -357,7 +357,7 @@ impl<const D: usize> Runner<D> {
         let refresh = std::mem::take(&mut state.refresh);
         self.sim = Simulation::restore(settings, self.sim.wall().clone(), state)?;
         self.driver
-            .restore_refresh(refresh, self.sim.wall(), self.sim.correction_arc())
+            .restore_refresh(refresh, &self.sim)
             .map_err(RunError::Wall)?;
         self.pending.clear();
         self.boundary_applied = false;

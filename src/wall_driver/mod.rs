@@ -24,7 +24,6 @@ mod refresh;
 
 pub use refresh::{PendingRefresh, RefreshMode, RefreshState};
 
-use crate::boundary::corrected::NodeValues;
 use crate::boundary::dummy::DummyParticles;
 use crate::boundary::{CorrectionGrid, FlatCalibration, PrecomputeSettings};
 use crate::geometry::{ParamError, Wall};
@@ -33,7 +32,7 @@ use crate::mps::{Simulation, WallModelKind};
 use crate::schedule::Motion;
 use refresh::{Done, Job, Plan, Previous};
 use serde::Serialize;
-use std::sync::{Arc, Weak};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Counters of wall updates (reported in `summary.json` and, later, the Zenoh stats).
@@ -58,17 +57,16 @@ pub struct WallUpdateStats {
     /// the step limit.
     pub update_seconds: f64,
     /// Which `C_m` the last step used: `exact` (the dummies' values for the wall as it is)
-    /// or `estimate` (the last exact grid shifted to the changed wall, while a refresh is
-    /// under way off the stepping thread).
+    /// or `estimate` (the last exact grid read where its wall was as far away, while a
+    /// refresh is under way off the stepping thread).
     pub correction: CorrectionSource,
     /// Steps that used an estimate.
     pub estimated_steps: usize,
-    /// Nodes the last estimate moved.
+    /// The grid nodes the change had moved, as the last refresh merged found them.
     pub estimated_nodes: usize,
     /// Refreshes merged, and how far apart the estimate and the exact values were when the
     /// last one (and the farthest one) arrived: the largest `|C_est - C_exact| W(s)` over
-    /// the grid's nodes in front of the wall, over the flat wall's `W(0)`
-    /// ([`CorrectionGrid::max_gap`]).
+    /// the particles within `re` in front of the wall, over the flat wall's `W(0)`.
     pub exact_arrivals: usize,
     pub last_estimate_gap: f64,
     pub max_estimate_gap: f64,
@@ -130,10 +128,11 @@ pub struct WallUpdate {
     /// The parameters after the update, by name.
     pub params: Vec<(String, f64)>,
     /// Grid nodes recomputed before the step (0: none, the flat model, or a refresh off
-    /// the stepping thread: then `nodes_estimated` moved at once).
+    /// the stepping thread).
     pub nodes_recomputed: usize,
     pub recompute_seconds: f64,
-    /// Grid nodes given the estimate for the changed wall.
+    /// The grid nodes the last refresh merged before this change found moved (the
+    /// estimate itself is read at the particles: `Simulation::set_correction_from`).
     pub nodes_estimated: usize,
 }
 
@@ -151,13 +150,6 @@ struct Recompute<const D: usize> {
     dummies: Option<Previous<D>>,
     job: Option<Job<D>>,
     pool: Option<Arc<rayon::ThreadPool>>,
-    /// The grid the last estimate made from the exact grid and the nodes it wrote: the
-    /// next estimate rewrites only those in it (when the simulation hands that grid
-    /// back) instead of copying the whole exact grid again.
-    last_estimate: Option<(Weak<CorrectionGrid<D>>, Vec<usize>)>,
-    /// The exact grid's nodes by distance (`CorrectionGrid::distance_order`), made at its
-    /// first estimate and dropped when the exact grid changes.
-    order: Option<Vec<u32>>,
 }
 
 /// How a changed wall's `C_m` is refreshed (`wall.correction.refresh`, `refresh_lag`).
@@ -213,13 +205,11 @@ impl<const D: usize> WallDriver<D> {
                 mode: policy.mode,
                 lag: policy.lag,
                 exact: None,
-                order: None,
                 dummies: dummies
                     .filter(|_| policy.follow.is_some())
                     .map(|d| (sim.wall().clone(), Arc::new(d))),
                 job: None,
                 pool: None,
-                last_estimate: None,
             }),
             _ => None,
         };
@@ -431,10 +421,7 @@ impl<const D: usize> WallDriver<D> {
         };
         let tc = Instant::now();
         let grid = match (&mut self.recompute, sim.take_correction()) {
-            (Some(rc), Some(g)) => {
-                let step = sim.step_count();
-                Some(rc.changed(&wall, g, step, &mut self.stats, &mut update))
-            }
+            (Some(rc), Some(g)) => Some(rc.changed(sim, &wall, g, &mut self.stats, &mut update)),
             (_, g) => g,
         };
         // (`C_m`'s time is `recompute_seconds`, counted by `changed`.)
@@ -457,10 +444,7 @@ impl<const D: usize> WallDriver<D> {
         let Some(rc) = &mut self.recompute else {
             return;
         };
-        let (wall, step) = (sim.wall(), sim.step_count());
-        if let Some(g) = rc.poll(wall, sim.correction(), step, &mut self.stats) {
-            sim.set_correction(g);
-        }
+        rc.poll(sim, &mut self.stats);
     }
 
     /// The refresh part of a saved state (nothing for the flat model, or before the wall
@@ -474,7 +458,6 @@ impl<const D: usize> WallDriver<D> {
             job: rc.job.as_ref().map(|j| PendingRefresh {
                 params: j.params.clone(),
                 started: j.started,
-                region: j.region,
             }),
             dummies: rc.dummies.as_ref().map(|(_, d)| d.clone()),
             dummy_params: rc
@@ -490,16 +473,14 @@ impl<const D: usize> WallDriver<D> {
     pub fn restore_refresh(
         &mut self,
         state: RefreshState<D>,
-        wall: &Wall<D>,
-        grid: Option<&Arc<CorrectionGrid<D>>>,
+        sim: &Simulation<D, Wall<D>>,
     ) -> Result<(), ParamError> {
         let Some(rc) = &mut self.recompute else {
             return Ok(());
         };
+        let wall = sim.wall();
         rc.job = None;
-        rc.last_estimate = None;
         rc.exact = state.exact;
-        rc.order = None;
         rc.dummies = match state.dummies {
             Some(d) => {
                 let mut w = wall.clone();
@@ -510,11 +491,9 @@ impl<const D: usize> WallDriver<D> {
             }
             None => None,
         };
-        self.stats.correction = match (&rc.exact, grid) {
-            (Some(e), Some(g)) if !Arc::ptr_eq(e, g) && e.fingerprint() != g.fingerprint() => {
-                CorrectionSource::Estimate
-            }
-            _ => CorrectionSource::Exact,
+        self.stats.correction = match sim.correction_from() {
+            Some(_) => CorrectionSource::Estimate,
+            None => CorrectionSource::Exact,
         };
         if let (Some(job), Some(exact)) = (state.job, &rc.exact) {
             let mut w = wall.clone();
@@ -528,7 +507,7 @@ impl<const D: usize> WallDriver<D> {
                 &rc.plan,
                 &w,
                 grid,
-                job.region,
+                rc.tolerance,
                 job.started,
                 previous,
             ));
@@ -538,113 +517,75 @@ impl<const D: usize> WallDriver<D> {
 }
 
 impl<const D: usize> Recompute<D> {
-    /// The grid for the changed `wall`: the last exact grid with the estimate at the nodes
-    /// that moved, and a refresh of them started (or, `blocking`, done at once).
+    /// The grid for the changed `wall`: in `blocking` mode the last exact grid with the
+    /// nodes the wall moved recomputed; else the last exact grid itself, which the
+    /// simulation reads as made for its wall ([`Simulation::set_correction_from`]) while a
+    /// refresh runs (one is started unless one is under way).
     fn changed(
         &mut self,
+        sim: &mut Simulation<D, Wall<D>>,
         wall: &Wall<D>,
         grid: Arc<CorrectionGrid<D>>,
-        step: usize,
         stats: &mut WallUpdateStats,
         update: &mut WallUpdate,
     ) -> Arc<CorrectionGrid<D>> {
         let tr = Instant::now();
         let exact = self.exact.get_or_insert_with(|| grid.clone()).clone();
-        // The grid of the last estimate, to be rewritten in place.
-        let previous = match self.last_estimate.take() {
-            Some((w, ids)) if Weak::as_ptr(&w) == Arc::as_ptr(&grid) => Some((grid, ids)),
-            _ => {
-                drop(grid);
-                None
-            }
-        };
-        let est = self.estimate(&exact, wall);
-        let out = if est.ids.is_empty() && exact.flipped(wall, self.plan.estimate_band()).is_empty()
-        {
+        // (The simulation's share released, so a merge writes the exact grid in place
+        // unless a saved state holds it.)
+        drop(grid);
+        let out = if self.mode == RefreshMode::Blocking {
+            let moved = self.plan.moved(&exact, wall, self.tolerance);
+            let out = match self.plan.region(&exact, &moved) {
+                None => exact,
+                Some(region) => {
+                    let done = self
+                        .plan
+                        .compute(wall, &exact, &region, self.dummies.as_ref());
+                    drop(exact);
+                    let e = self.merge(&done, wall, stats);
+                    stats.refresh_wait_seconds += done.seconds;
+                    update.nodes_recomputed = done.values.ids.len();
+                    update.recompute_seconds = done.seconds;
+                    e
+                }
+            };
+            sim.set_correction_from(None);
             stats.correction = CorrectionSource::Exact;
-            exact
-        } else if self.mode == RefreshMode::Blocking {
-            let moved = with_flipped(&self.plan, &exact, wall, &est.ids);
-            let region = self.plan.region(&exact, &moved).expect("moved nodes");
-            let done = self
-                .plan
-                .compute(wall, &exact, &region, self.dummies.as_ref());
-            // (The local share released, so the grid is written in place unless a saved
-            // state holds it.)
-            drop((exact, previous));
-            let e = self.merge(&done, wall, stats);
-            stats.refresh_wait_seconds += done.seconds;
-            update.nodes_recomputed = done.values.ids.len();
-            update.recompute_seconds = done.seconds;
-            stats.correction = CorrectionSource::Exact;
-            e
+            out
         } else {
+            // The wall the exact grid was made for: the one the simulation reads it as made
+            // for, or (the first change since an exact grid) the wall before this change.
+            let from = match sim.correction_from() {
+                Some((w, _)) => w.clone(),
+                None => sim.wall().clone(),
+            };
             if self.job.is_none() {
-                self.start(wall, &exact, &est.ids, step);
+                self.start(wall, &exact, sim.step_count());
             }
-            update.nodes_estimated = est.ids.len();
-            self.estimated(previous, &exact, est, stats)
+            if refresh::params_of(&from) == refresh::params_of(wall) {
+                sim.set_correction_from(None);
+                stats.correction = CorrectionSource::Exact;
+            } else {
+                sim.set_correction_from(Some((from, self.tolerance)));
+                stats.correction = CorrectionSource::Estimate;
+            }
+            update.nodes_estimated = stats.estimated_nodes;
+            exact
         };
         stats.recompute_seconds += tr.elapsed().as_secs_f64();
         out
     }
 
-    /// `exact` with the estimate `est` written in: the grid the steps use while a refresh
-    /// runs. `previous` (the last estimate's grid, handed back by the simulation, and the
-    /// nodes that estimate wrote) is rewritten in place instead of copying `exact`; the
-    /// grid made is remembered for the next estimate.
-    fn estimated(
-        &mut self,
-        previous: Option<(Arc<CorrectionGrid<D>>, Vec<usize>)>,
-        exact: &CorrectionGrid<D>,
-        est: NodeValues,
-        stats: &mut WallUpdateStats,
-    ) -> Arc<CorrectionGrid<D>> {
-        stats.correction = CorrectionSource::Estimate;
-        stats.estimated_nodes = est.ids.len();
-        let g = match previous {
-            Some((mut g, ids)) => {
-                let m = Arc::make_mut(&mut g);
-                m.copy_nodes(exact, &ids);
-                m.apply(&est);
-                g
-            }
-            None => {
-                let mut g = exact.clone();
-                g.apply(&est);
-                Arc::new(g)
-            }
-        };
-        self.last_estimate = Some((Arc::downgrade(&g), est.ids));
-        g
-    }
-
-    /// The estimate of `exact` for `wall` (the nodes that moved beyond the tolerance).
-    fn estimate(&mut self, exact: &CorrectionGrid<D>, wall: &Wall<D>) -> NodeValues {
-        let signed = self.plan.signed_distance(wall);
-        let order = self.order.get_or_insert_with(|| exact.distance_order());
-        exact.estimate(&signed, self.plan.estimate_band(), self.tolerance, order)
-    }
-
-    /// Start a refresh of the nodes around `moved` for `wall`.
-    fn start(
-        &mut self,
-        wall: &Wall<D>,
-        exact: &Arc<CorrectionGrid<D>>,
-        moved: &[usize],
-        step: usize,
-    ) {
-        let moved = with_flipped(&self.plan, exact, wall, moved);
-        let Some(region) = self.plan.region(exact, &moved) else {
-            return;
-        };
+    /// Start a refresh of `exact` for `wall`.
+    fn start(&mut self, wall: &Wall<D>, exact: &Arc<CorrectionGrid<D>>, step: usize) {
         let pool = self.pool.get_or_insert_with(refresh::pool).clone();
         self.job = Some(Job::start(
             &pool,
             &self.plan,
             wall,
             exact.clone(),
-            region,
+            self.tolerance,
             step,
             self.dummies.clone(),
         ));
@@ -658,37 +599,40 @@ impl<const D: usize> Recompute<D> {
         wall: &Wall<D>,
         stats: &mut WallUpdateStats,
     ) -> Arc<CorrectionGrid<D>> {
-        // (An estimate made from the exact grid before the merge is not one of it now.)
-        self.last_estimate = None;
         let exact = self
             .exact
             .as_mut()
             .expect("a refresh starts from an exact grid");
-        Arc::make_mut(exact).apply(&done.values);
-        self.order = None;
+        if !done.values.ids.is_empty() {
+            Arc::make_mut(exact).apply(&done.values);
+            stats.recomputes += 1;
+        }
         if let Some((_, old)) = &self.dummies {
             let dummies = done.merged(old);
             self.dummies = Some((wall.clone(), Arc::new(dummies)));
         }
-        stats.recomputes += 1;
         stats.nodes_recomputed += done.values.ids.len();
+        stats.estimated_nodes = done.moved;
         stats.dummies_placed += done.placed.len();
         stats.last_recompute_seconds = done.seconds;
         exact.clone()
     }
 
-    /// The new grid for `wall` if a refresh was merged.
-    fn poll(
-        &mut self,
-        wall: &Wall<D>,
-        current: Option<&CorrectionGrid<D>>,
-        step: usize,
-        stats: &mut WallUpdateStats,
-    ) -> Option<Arc<CorrectionGrid<D>>> {
-        let job = self.job.as_ref()?;
+    /// Merge the refresh under way if it is due (`lagged`) or done (`when_ready`), and
+    /// hand the simulation the exact grid: as its wall's, or, if the wall has moved on
+    /// beyond the tolerance while the refresh ran, as made for the refresh's wall, with the
+    /// next refresh started.
+    fn poll(&mut self, sim: &mut Simulation<D, Wall<D>>, stats: &mut WallUpdateStats) {
+        let Some(job) = self.job.as_ref() else {
+            return;
+        };
+        let step = sim.step_count();
         let done = match self.mode {
-            RefreshMode::Lagged if step < job.started + self.lag => return None,
-            RefreshMode::WhenReady => job.try_done()?,
+            RefreshMode::Lagged if step < job.started + self.lag => return,
+            RefreshMode::WhenReady => match job.try_done() {
+                Some(d) => d,
+                None => return,
+            },
             _ => {
                 let tw = Instant::now();
                 let d = job.wait();
@@ -698,18 +642,38 @@ impl<const D: usize> Recompute<D> {
         };
         let job = self.job.take().expect("a job");
         let tr = Instant::now();
+        let before: Vec<(f64, f64)> = sim
+            .wall_samples()
+            .iter()
+            .map(|w| (w.correction, w.distance))
+            .collect();
+        // (The simulation's share released, so the merge writes in place.)
+        drop(sim.take_correction());
         let exact = self.merge(&done, &job.wall, stats);
-        let est = self.estimate(&exact, wall);
-        let grid = if est.ids.is_empty() {
+        let wall = sim.wall().clone();
+        // Whether the wall moved on beyond the tolerance while the refresh ran (a scan of
+        // the grid's band, once per merge).
+        let moved_on = refresh::params_of(&job.wall) != refresh::params_of(&wall)
+            && !self.plan.moved(&exact, &wall, self.tolerance).is_empty();
+        if !moved_on {
+            sim.set_correction_from(None);
             stats.correction = CorrectionSource::Exact;
-            exact.clone()
         } else {
-            // The wall moved on while the refresh ran: the estimate from the new exact grid,
-            // and the next refresh.
-            self.start(wall, &exact, &est.ids, step);
-            self.estimated(None, &exact, est, stats)
-        };
-        let gap = current.map_or(0.0, |c| c.max_gap(&grid, &self.plan.table));
+            self.start(&wall, &exact, step);
+            sim.set_correction_from(Some((job.wall.clone(), self.tolerance)));
+            stats.correction = CorrectionSource::Estimate;
+        }
+        sim.set_correction(exact);
+        // How far the wall's number density moved at the particles (`C` at the same
+        // distance, so only the grid's change counts).
+        let table = &self.plan.table;
+        let (re, w0) = (table.re(), table.density(0.0));
+        let gap = before
+            .iter()
+            .zip(sim.wall_samples())
+            .filter(|((_, d), _)| *d >= 0.0 && *d < re)
+            .map(|(&(c, d), w)| (w.correction - c).abs() * table.density(d) / w0)
+            .fold(0.0, f64::max);
         let latency = job.since.elapsed().as_secs_f64();
         stats.exact_arrivals += 1;
         stats.last_estimate_gap = gap;
@@ -717,19 +681,5 @@ impl<const D: usize> Recompute<D> {
         stats.last_refresh_latency = latency;
         stats.max_refresh_latency = stats.max_refresh_latency.max(latency);
         stats.recompute_seconds += tr.elapsed().as_secs_f64();
-        Some(grid)
     }
-}
-
-/// The nodes `moved` and those the changed `wall` put on the other side of it
-/// (`CorrectionGrid::flipped`): what a refresh recomputes around.
-fn with_flipped<const D: usize>(
-    plan: &Plan,
-    exact: &CorrectionGrid<D>,
-    wall: &Wall<D>,
-    moved: &[usize],
-) -> Vec<usize> {
-    let mut ids = moved.to_vec();
-    ids.extend(exact.flipped(wall, plan.estimate_band()));
-    ids
 }

@@ -1,12 +1,14 @@
 //! The exact `C_m` of a changed wall, computed off the stepping thread.
 //!
-//! A wall change is stepped at once with an estimate ([`CorrectionGrid::estimate`]: each
-//! moved node takes the last exact grid's value at its new distance), while a refresh job
-//! places fresh dummies near the moved part of the wall and recomputes those nodes
-//! (Kanetsuki & Nakata, Sec. 2.2 and 3) on a thread of its own. Its values are merged into
-//! the exact grid at a step boundary, and the grid the steps use is that exact grid again
-//! (or, if the wall has moved on meanwhile, the estimate from it for the wall as it is now,
-//! with the next job started). [`RefreshMode`] says when the merge happens: `lagged` at a
+//! A wall change is stepped at once with an estimate: the steps read the last exact grid
+//! as made for its wall, each particle where that wall was as far away as the wall now is
+//! (`mps::models::wall_weight::Corrected::made_for`), while a refresh job finds the nodes
+//! the wall moved ([`CorrectionGrid::moved`], [`CorrectionGrid::flipped`]), places fresh
+//! dummies near them and recomputes them (Kanetsuki & Nakata, Sec. 2.2 and 3) on a thread
+//! of its own. Its values are merged into the exact grid at a step boundary, and the steps
+//! read that grid as the wall's again (or, if the wall has moved on meanwhile, as made for
+//! the refresh's wall, with the next job started). The stepping thread evaluates no grid
+//! node for a change. [`RefreshMode`] says when the merge happens: `lagged` at a
 //! fixed number of steps after the job started (the run's results do not depend on the
 //! machine's speed: the step waits for a job that is late), `when_ready` at the first step
 //! boundary after the job is done (live front ends: the run never waits), `blocking` on
@@ -94,6 +96,21 @@ impl Plan {
         (re, re + 2.0 * self.settings.grid_spacing)
     }
 
+    /// The nodes of `grid` that the changed `wall` moved by more than `tolerance` or put on
+    /// the other side of it: what a refresh recomputes around.
+    pub fn moved<const D: usize>(
+        &self,
+        grid: &CorrectionGrid<D>,
+        wall: &Wall<D>,
+        tolerance: f64,
+    ) -> Vec<usize> {
+        let band = self.estimate_band();
+        let order = grid.distance_order();
+        let mut ids = grid.moved(&self.signed_distance(wall), band, tolerance, &order);
+        ids.extend(grid.flipped(wall, band));
+        ids
+    }
+
     /// The box of nodes a refresh recomputes around the moved nodes `ids`: every node
     /// within the kernel's reach of them sees other dummies.
     pub fn region<const D: usize>(
@@ -150,8 +167,38 @@ impl Plan {
             values,
             placed,
             dummy_box,
+            moved: 0,
             seconds: t0.elapsed().as_secs_f64(),
         }
+    }
+
+    /// The refresh of `grid` for the changed `wall`: the nodes it moved beyond `tolerance`
+    /// ([`Plan::moved`]) and their region recomputed, or nothing when none moved.
+    pub fn refresh<const D: usize>(
+        &self,
+        wall: &Wall<D>,
+        grid: &CorrectionGrid<D>,
+        tolerance: f64,
+        previous: Option<&Previous<D>>,
+    ) -> Done<D> {
+        let t0 = Instant::now();
+        let moved = self.moved(grid, wall, tolerance);
+        let mut done = match self.region(grid, &moved) {
+            Some(region) => self.compute(wall, grid, &region, previous),
+            None => Done {
+                values: NodeValues::default(),
+                placed: DummyParticles::default(),
+                dummy_box: Aabb::new(
+                    Vector::<D>::repeat(f64::INFINITY),
+                    Vector::<D>::repeat(f64::NEG_INFINITY),
+                ),
+                moved: 0,
+                seconds: 0.0,
+            },
+        };
+        done.moved = moved.len();
+        done.seconds = t0.elapsed().as_secs_f64();
+        done
     }
 }
 
@@ -161,6 +208,8 @@ pub(super) struct Done<const D: usize> {
     /// The dummies it placed, inside `dummy_box`.
     pub placed: DummyParticles<D>,
     pub dummy_box: Aabb<D>,
+    /// The grid nodes the change had moved (the estimate's, until the merge).
+    pub moved: usize,
     /// Seconds the refresh computed for.
     pub seconds: f64,
 }
@@ -185,7 +234,6 @@ pub(super) struct Job<const D: usize> {
     pub params: Vec<(String, f64)>,
     /// The step boundary it started at.
     pub started: usize,
-    pub region: Aabb<D>,
     pub since: Instant,
     /// The wall it computes the values for.
     pub wall: Wall<D>,
@@ -193,27 +241,26 @@ pub(super) struct Job<const D: usize> {
 }
 
 impl<const D: usize> Job<D> {
-    /// Start a refresh of `region` for `wall` on `pool`.
+    /// Start the refresh of `grid` for `wall` ([`Plan::refresh`]) on `pool`.
     pub fn start(
         pool: &rayon::ThreadPool,
         plan: &Plan,
         wall: &Wall<D>,
         grid: Arc<CorrectionGrid<D>>,
-        region: Aabb<D>,
+        tolerance: f64,
         started: usize,
         previous: Option<Previous<D>>,
     ) -> Self {
         let (tx, rx) = mpsc::channel();
         let (plan, job_wall) = (plan.clone(), wall.clone());
         pool.spawn(move || {
-            let done = plan.compute(&job_wall, &grid, &region, previous.as_ref());
+            let done = plan.refresh(&job_wall, &grid, tolerance, previous.as_ref());
             // The receiver is gone when the run rolled back or ended: nothing to tell.
             let _ = tx.send(done);
         });
         Self {
             params: params_of(wall),
             started,
-            region,
             since: Instant::now(),
             wall: wall.clone(),
             done: rx,
@@ -278,7 +325,7 @@ fn in_background() {
 #[derive(Clone, Debug, Default)]
 pub struct RefreshState<const D: usize> {
     pub exact: Option<Arc<CorrectionGrid<D>>>,
-    pub job: Option<PendingRefresh<D>>,
+    pub job: Option<PendingRefresh>,
     /// The dummies of the exact grid (what the next refresh starts from) and the wall
     /// parameters they were placed for.
     pub dummies: Option<Arc<DummyParticles<D>>>,
@@ -287,13 +334,11 @@ pub struct RefreshState<const D: usize> {
 
 /// A refresh under way, as a saved state keeps it.
 #[derive(Clone, Debug)]
-pub struct PendingRefresh<const D: usize> {
+pub struct PendingRefresh {
     /// The wall parameters it computes the values for.
     pub params: Vec<(String, f64)>,
     /// The step boundary it started at.
     pub started: usize,
-    /// The box of grid nodes it recomputes.
-    pub region: Aabb<D>,
 }
 
 /// `a` clipped to `b`.

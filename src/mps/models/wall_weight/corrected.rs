@@ -10,12 +10,18 @@ use crate::mps::models::WallWeightModel;
 use crate::mps::settings::CorrectionTerms;
 use crate::mps::wall_terms::{wall_values, Extra, WallSample};
 
+/// A signed wall distance `x -> s` (negative behind the wall).
+pub type SignedDistance<'a, const D: usize> = &'a (dyn Fn(&Vector<D>) -> f64 + Sync);
+
 /// `n_iw = C_i W(d_i)` with the flat table `W` and the `C_m` grid of the current wall.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy)]
 pub struct Corrected<'a, const D: usize> {
     table: &'a FlatWallTable,
     grid: &'a CorrectionGrid<D>,
     terms: CorrectionTerms,
+    /// The grid's values are for an earlier state of the wall: its signed distance, and
+    /// the tolerance (see [`Corrected::made_for`]).
+    from: Option<(SignedDistance<'a, D>, f64)>,
 }
 
 impl<'a, const D: usize> Corrected<'a, D> {
@@ -24,7 +30,43 @@ impl<'a, const D: usize> Corrected<'a, D> {
         grid: &'a CorrectionGrid<D>,
         terms: CorrectionTerms,
     ) -> Self {
-        Self { table, grid, terms }
+        Self {
+            table,
+            grid,
+            terms,
+            from: None,
+        }
+    }
+
+    /// The grid was made for an earlier state of the wall, whose signed distance at `x` is
+    /// `distance(x)`: the estimate of `C_m` while the exact values of the wall as it is
+    /// are refreshed (`crate::wall_driver`). A particle at signed distance `s` whose
+    /// distance to that wall, `s_m`, differs by more than `tolerance` reads the grid at
+    /// `x' = x + (s - s_m) n`, where that wall was as far away as the wall now is at `x`.
+    /// `C` depends on the distance and the wall's curvature (Kanetsuki & Nakata, Sec.
+    /// 2.2), and the curvature near `x'` is the earlier wall's near `x`: exact for a wall
+    /// moved along its normal without bending, close for small changes of curvature
+    /// (`docs/method.md`, "Refresh off the stepping thread").
+    pub fn made_for(mut self, distance: SignedDistance<'a, D>, tolerance: f64) -> Self {
+        self.from = Some((distance, tolerance));
+        self
+    }
+
+    /// The correction ratios for a particle at `x`, at signed distance `s` with normal `n`.
+    #[inline]
+    fn ratios(&self, x: &Vector<D>, s: f64, n: &Vector<D>) -> FlatWallValues {
+        let Some((old, tolerance)) = self.from else {
+            return self.grid.eval_all(x);
+        };
+        let shift = s - old(x);
+        if shift.abs() <= tolerance {
+            self.grid.eval_all(x)
+        } else if !shift.is_finite() || n.norm_squared() == 0.0 {
+            // No distance to move by: the flat wall's value.
+            FlatWallValues::ones()
+        } else {
+            self.grid.eval_all(&(x + n * shift))
+        }
     }
 }
 
@@ -41,7 +83,7 @@ impl<const D: usize> WallWeightModel<D> for Corrected<'_, D> {
         if distance >= self.table.re() {
             return WallSample::far();
         }
-        let ratios = self.grid.eval_all(x);
+        let ratios = self.ratios(x, distance, &normal);
         WallSample::single(
             distance,
             normal,
