@@ -357,8 +357,10 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// since the current one. The wall's normal velocity at each particle near it,
     /// `u_n = (s_old - s_new) / interval` (signed distances `s`), enters the next step's
     /// wall collision and viscosity terms. `correction` is the grid of the moved wall.
-    /// `measured`: every particle's signed distance to the wall now and to `wall`, when
-    /// the caller has them (the wall driver's step limit measures them), else computed.
+    /// `measured`: every particle's signed distance to the wall now (`NaN` where farther
+    /// than twice the reach, [`Simulation::wall_distances_near`]) and to `wall`, when the
+    /// caller has them (the wall driver's step limit measures them), else computed; the
+    /// distances to `wall` also spare the new wall samples the particles far from it.
     pub fn move_wall(
         &mut self,
         wall: F,
@@ -383,6 +385,10 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                     return 0.0;
                 }
                 let (s0, s1) = match measured {
+                    // (Not measured far from the wall, where the sample already returned.)
+                    Some((a, b)) if a[i].is_nan() => {
+                        (wall_terms::wall_distance(old, x, est, tol).0, b[i])
+                    }
                     Some((a, b)) => (a[i], b[i]),
                     None => (
                         wall_terms::wall_distance(old, x, est, tol).0,
@@ -398,7 +404,38 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             })
             .collect();
         self.wall_speed = speed;
-        self.replace_wall(wall, correction);
+        self.wall = wall;
+        if self.settings.wall_model == WallModelKind::Corrected {
+            self.correction = correction;
+        }
+        self.reset_wall_cache();
+        if let Some((_, new)) = measured {
+            self.wall_cache.record_all(&self.particles.position, new);
+        }
+        self.update_wall_samples();
+    }
+
+    /// Every particle's signed distance to the wall now, `NaN` for the particles the last
+    /// wall evaluations show certainly farther than twice the wall terms' reach (the
+    /// particles whose wall velocity [`Simulation::move_wall`] sets to zero): what the wall
+    /// driver's step limit measures a change from, without evaluating the wall far from it.
+    pub fn wall_distances_near(&self) -> Vec<f64> {
+        let s = &self.settings;
+        let (est, tol) = (s.distance, 1e-6 * s.spacing);
+        let reach = self.table.re().max(s.wall_collision_distance * s.spacing);
+        let (wall, cache) = (&self.wall, &self.wall_cache);
+        self.particles
+            .position
+            .par_iter()
+            .enumerate()
+            .map(|(i, x)| {
+                if cache.certainly_beyond(i, x, 2.0 * reach) {
+                    f64::NAN
+                } else {
+                    wall_terms::wall_distance(wall, x, est, tol).0
+                }
+            })
+            .collect()
     }
 
     /// Take the correction grid out (to update it for a changed wall and hand it back

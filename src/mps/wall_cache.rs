@@ -43,6 +43,36 @@ impl<const D: usize> WallCache<D> {
         self.distance.len()
     }
 
+    /// Whether particle `i`, now at `x`, is certainly at a signed distance of at least `t`
+    /// ([`Entry::certainly_beyond`]); `false` for a particle the cache does not hold.
+    #[inline]
+    pub fn certainly_beyond(&self, i: usize, x: &Vector<D>, t: f64) -> bool {
+        match (self.distance.get(i), self.reference.get(i)) {
+            (Some(&d), Some(r)) => beyond(d, r, x, t),
+            _ => false,
+        }
+    }
+
+    /// Record an evaluation of every particle: signed distances `s` at `xs` (the lengths
+    /// must be the cache's).
+    pub fn record_all(&mut self, xs: &[Vector<D>], s: &[f64]) {
+        assert!(xs.len() == self.len() && s.len() == self.len());
+        let cap = self.cap;
+        for ((r, d), (x, &si)) in self
+            .reference
+            .iter_mut()
+            .zip(self.distance.iter_mut())
+            .zip(xs.iter().zip(s))
+        {
+            (Entry {
+                reference: r,
+                distance: d,
+                cap,
+            })
+            .record(x, si);
+        }
+    }
+
     pub fn is_empty(&self) -> bool {
         self.distance.is_empty()
     }
@@ -68,8 +98,7 @@ impl<const D: usize> Entry<'_, D> {
     /// Whether the particle at `x` is certainly at a signed distance of at least `t`.
     #[inline]
     pub fn certainly_beyond(&self, x: &Vector<D>, t: f64) -> bool {
-        let d = *self.distance;
-        d > t && d - K * (x - *self.reference).norm() >= t
+        beyond(*self.distance, self.reference, x, t)
     }
 
     /// Record an evaluation: signed distance `s` at `x`.
@@ -82,4 +111,11 @@ impl<const D: usize> Entry<'_, D> {
             s.min(self.cap)
         };
     }
+}
+
+/// Whether a particle whose last evaluation at `reference` found the distance `d` is,
+/// at `x`, certainly at a signed distance of at least `t`.
+#[inline]
+fn beyond<const D: usize>(d: f64, reference: &Vector<D>, x: &Vector<D>, t: f64) -> bool {
+    d > t && d - K * (x - reference).norm() >= t
 }

@@ -250,7 +250,8 @@ impl<const D: usize> WallDriver<D> {
     }
 
     /// How far `changes` would move the wall at the fluid [m], from the particles' signed
-    /// distances `old` to the wall now: the largest decrease (`approach`) and increase
+    /// distances `old` to the wall now (`NaN` where certainly far from it,
+    /// `Simulation::wall_distances_near`): the largest decrease (`approach`) and increase
     /// (`retreat`) of the distance over the particles within `re` of the wall now, or
     /// within `re` of (or behind) the changed wall.
     fn shift(
@@ -264,11 +265,20 @@ impl<const D: usize> WallDriver<D> {
             wall.set_param(name, *v)?;
         }
         let new = Self::distances(sim, &wall);
-        let re = sim.settings().re;
+        let s = sim.settings();
+        let (re, est, tol) = (s.re, s.distance, 1e-6 * s.spacing);
+        let pos = &sim.particles().position;
         let d = new
             .par_iter()
             .zip(old)
-            .map(|(&b, &a)| {
+            .zip(pos)
+            .map(|((&b, &a), x)| {
+                // A particle far from the wall now that the change brings near it.
+                let a = if a.is_nan() && b < re {
+                    wall_distance(sim.wall(), x, est, tol).0
+                } else {
+                    a
+                };
                 let near = a.abs() < re || b < re;
                 if near && a.is_finite() && b.is_finite() {
                     Shift {
@@ -301,7 +311,7 @@ impl<const D: usize> WallDriver<D> {
         let t0 = Instant::now();
         // The displacement as a multiple of its limit (the larger of the two).
         let over = |d: Shift| (d.approach / lim.approach).max(d.retreat / lim.retreat);
-        let old = Self::distances(sim, sim.wall());
+        let old = sim.wall_distances_near();
         let (full, new) = Self::shift(sim, &old, changes)?;
         let step = sim.step_count();
         // (The slack: a last part computed as exactly the limit is not split again.)
