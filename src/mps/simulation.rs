@@ -370,7 +370,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     ) {
         let s = &self.settings;
         let (est, tol) = (s.distance, 1e-6 * s.spacing);
-        let reach = self.table.re().max(s.wall_collision_distance * s.spacing);
+        let reach = self.wall_reach();
         let (old, pos) = (&self.wall, &self.particles.position);
         let ws = &self.wall_samples;
         let measured = measured.filter(|(a, b)| a.len() == pos.len() && b.len() == pos.len());
@@ -422,7 +422,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     pub fn wall_distances_near(&self) -> Vec<f64> {
         let s = &self.settings;
         let (est, tol) = (s.distance, 1e-6 * s.spacing);
-        let reach = self.table.re().max(s.wall_collision_distance * s.spacing);
+        let reach = self.wall_reach();
         let (wall, cache) = (&self.wall, &self.wall_cache);
         self.particles
             .position
@@ -478,10 +478,16 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         }
     }
 
+    /// How far from the wall its terms reach [m]: the kernel's `re`, or the wall collision
+    /// distance when it is larger.
+    fn wall_reach(&self) -> f64 {
+        let s = &self.settings;
+        self.table.re().max(s.wall_collision_distance * s.spacing)
+    }
+
     /// Forget the last wall evaluations (the wall or the particle count changed).
     fn reset_wall_cache(&mut self) {
-        let s = &self.settings;
-        let reach = self.table.re().max(s.wall_collision_distance * s.spacing);
+        let reach = self.wall_reach();
         self.wall_cache
             .reset(self.particles.len(), reach + 2.0 * self.table.re());
     }
