@@ -335,11 +335,26 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// Replace the wall (a parameter changed) together with its recomputed `C_m` grid;
     /// the next step uses both.
     pub fn replace_wall(&mut self, wall: F, correction: Option<Arc<CorrectionGrid<D>>>) {
+        self.replace_wall_seeded(wall, correction, None);
+    }
+
+    /// [`Simulation::replace_wall`]; `seed`, when given, is every particle's signed
+    /// distance to `wall` at its position, recorded in the wall cache so that the new wall
+    /// samples skip the particles far from it.
+    fn replace_wall_seeded(
+        &mut self,
+        wall: F,
+        correction: Option<Arc<CorrectionGrid<D>>>,
+        seed: Option<&[f64]>,
+    ) {
         self.wall = wall;
         if self.settings.wall_model == WallModelKind::Corrected {
             self.correction = correction;
         }
         self.reset_wall_cache();
+        if let Some(new) = seed {
+            self.wall_cache.record_all(&self.particles.position, new);
+        }
         self.update_wall_samples();
     }
 
@@ -404,15 +419,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             })
             .collect();
         self.wall_speed = speed;
-        self.wall = wall;
-        if self.settings.wall_model == WallModelKind::Corrected {
-            self.correction = correction;
-        }
-        self.reset_wall_cache();
-        if let Some((_, new)) = measured {
-            self.wall_cache.record_all(&self.particles.position, new);
-        }
-        self.update_wall_samples();
+        self.replace_wall_seeded(wall, correction, measured.map(|(_, new)| new));
     }
 
     /// Every particle's signed distance to the wall now, `NaN` for the particles the last
