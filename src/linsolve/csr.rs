@@ -12,7 +12,7 @@ pub(crate) const CHUNK: usize = 2048;
 /// Column index type of a CSR view (`u32` halves the index traffic of the SpMV).
 pub(crate) trait ColIdx: Copy + Send + Sync {
     fn ix(self) -> usize;
-    /// The columns as `u32`, when they are (for the gathering SpMV kernel).
+    /// The columns as `u32`, when they are (for the AVX2 SpMV kernel).
     fn as_u32(cols: &[Self]) -> Option<&[u32]>;
 }
 impl ColIdx for usize {
@@ -38,8 +38,8 @@ impl ColIdx for u32 {
 
 /// Borrowed CSR arrays used by the kernels.
 ///
-/// `cols_checked` records that every column is below the row count (`row_ptr.len() - 1`)
-/// and below `i32::MAX`, which the gathering SpMV kernel relies on; only
+/// `cols_checked` records that every column is below the row count (`row_ptr.len() - 1`),
+/// which the AVX2 SpMV kernel's unchecked loads rely on; only
 /// [`CsrView::with_u32_cols`] establishes it.
 #[derive(Clone, Copy)]
 pub(crate) struct CsrView<'a, C: ColIdx> {
@@ -65,7 +65,7 @@ impl<'a> CsrView<'a, u32> {
     /// A view of `a` with its columns converted to `u32` in `buf` (12 instead of 16 bytes
     /// per entry in the SpMV). `None` when a column does not fit or is not below `a.n`.
     pub(crate) fn with_u32_cols(a: &'a CsrMatrix, buf: &'a mut Vec<u32>) -> Option<Self> {
-        let limit = a.n.min(i32::MAX as usize);
+        let limit = a.n.min(u32::MAX as usize);
         if a.row_ptr.len() != a.n + 1 || a.col.iter().any(|&c| c >= limit) {
             return None;
         }
@@ -245,7 +245,7 @@ fn spmv_rows<C: ColIdx>(a: CsrView<'_, C>, first: usize, x: &[f64], y: &mut [f64
         if a.cols_checked && x.len() + 1 == a.row_ptr.len() && std::is_x86_feature_detected!("avx2")
         {
             // SAFETY: AVX2 is available, and every column is below `row_ptr.len() - 1`
-            // (`cols_checked`), which is `x.len()`, and below `i32::MAX`.
+            // (`cols_checked`), which is `x.len()`.
             unsafe { avx2::spmv_rows(a.row_ptr, col, a.val, first, x, y) };
             return;
         }
@@ -257,11 +257,16 @@ fn spmv_rows<C: ColIdx>(a: CsrView<'_, C>, first: usize, x: &[f64], y: &mut [f64
     }
 }
 
-/// The SpMV with AVX2 gathers: the 4-wide accumulator holds `row_dot`'s four partial sums
-/// (lane `k` takes the entries `k, k + 4, ...`; products and sums rounded separately, no
-/// FMA), the remainder goes to lane 0 and the lanes are added as `(0 + 1) + (2 + 3)`, so
-/// the result is bit-identical to the portable kernel, only without the bounds checks on
-/// `x` and with one gather per 4 entries.
+/// The SpMV in AVX2: the 4-wide accumulator holds `row_dot`'s four partial sums (lane `k`
+/// takes the entries `k, k + 4, ...`; products and sums rounded separately, no FMA), the
+/// remainder goes to lane 0 and the lanes are added as `(0 + 1) + (2 + 3)`, so the result
+/// is bit-identical to the portable kernel, only without the bounds checks on `x` and with
+/// one vector multiply and add per 4 entries.
+///
+/// The 4 entries of `x` are loaded one by one and assembled into a vector, not gathered
+/// (`vgatherdpd`): on AMD Zen 4 the gather made this SpMV 1.65x slower (median 81 against
+/// 48 us on the paper case's PPE matrix, 2,355 rows of 29 entries; the portable kernel
+/// took 63 us; `docs/performance.md`, "The SpMV without gathers").
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
@@ -269,7 +274,7 @@ mod avx2 {
     /// `y[i - first] = (A x)_i` for rows `first .. first + y.len()`.
     ///
     /// # Safety
-    /// The CPU supports AVX2, and every `col[k] < x.len() <= i32::MAX`.
+    /// The CPU supports AVX2, and every `col[k] < x.len()`.
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn spmv_rows(
         row_ptr: &[usize],
@@ -286,11 +291,15 @@ mod avx2 {
             let mut vc = val[s..e].chunks_exact(4);
             let mut acc = _mm256_setzero_pd();
             for (c, v) in (&mut cc).zip(&mut vc) {
-                // SAFETY: `c` and `v` hold 4 entries each; the gathered indices are in
-                // bounds of `x` by the caller's contract.
+                // SAFETY: `c` and `v` hold 4 entries each; the indices are in bounds of
+                // `x` by the caller's contract.
                 unsafe {
-                    let idx = _mm_loadu_si128(c.as_ptr().cast());
-                    let xv = _mm256_i32gather_pd::<8>(x.as_ptr(), idx);
+                    let xv = _mm256_set_pd(
+                        *x.get_unchecked(c[3] as usize),
+                        *x.get_unchecked(c[2] as usize),
+                        *x.get_unchecked(c[1] as usize),
+                        *x.get_unchecked(c[0] as usize),
+                    );
                     acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_loadu_pd(v.as_ptr()), xv));
                 }
             }

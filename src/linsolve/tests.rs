@@ -398,7 +398,7 @@ fn faer_cg_reference_agrees() {
     );
 }
 
-/// The SpMV kernels on 32-bit columns (AVX2 gathers where available) and on `usize`
+/// The SpMV kernels on 32-bit columns (the AVX2 kernel where available) and on `usize`
 /// columns (portable) agree bit for bit, and so do the fused residual and `p . Ap`.
 #[test]
 fn spmv_kernels_bit_identical() {
