@@ -4,7 +4,7 @@
 
 use imps::io::foxglove::{columns, decode_point_cloud};
 use imps::serve::session::{config, SessionOptions};
-use serde_json::Value;
+use serde_json::{json, Value};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
@@ -256,6 +256,19 @@ fn free_running_frames_and_parameter_change() {
             break st;
         }
     };
+    // The server's own put-to-frame latency (from the put's arrival to the publication of
+    // the frame) ended with that frame, and lies within the one seen here.
+    let server = &st["put_to_frame"];
+    assert_eq!(
+        (&server["count"], &server["waiting"]),
+        (&json!(1), &json!(0)),
+        "{st}"
+    );
+    let server_latency = server["last_seconds"].as_f64().unwrap();
+    assert!(
+        server_latency > 0.0 && server_latency <= latency.unwrap().as_secs_f64(),
+        "server {server_latency} s, client {latency:?}: {st}"
+    );
     // 0.002 m into the fluid is 0.2 l: four parts of the 0.05 l step limit, the last one
     // completes it.
     let w = &st["wall_updates"];
@@ -517,6 +530,13 @@ fn python_controller_drives_the_server() {
     // Every put shows within a frame or two: about one put per two frames.
     assert!(summary["reflected"].as_u64().unwrap() >= 8, "{summary}");
     assert!(summary["latency_ms_max"].as_f64().unwrap() > 0.0);
+    // The server's figure, from the stats the controller read last.
+    let server = &summary["server_put_to_frame"];
+    assert!(server["count"].as_u64().unwrap() >= 1, "{summary}");
+    assert!(
+        server["median_seconds"].as_f64().unwrap() > 0.0,
+        "{summary}"
+    );
 }
 
 fn tmp(name: &str) -> std::path::PathBuf {

@@ -11,8 +11,10 @@ value at the start and that plus `--amplitude` (the k-th put is
 `v0 + A (1 - cos(2 pi k / period)) / 2`; a negative amplitude moves it the other way). It
 measures the latency from each put to the arrival of the first frame that reflects it
 (every frame's attachment is read for that), and keeps up with a fast server by decoding
-only the newest frame. The summary gives the latencies' median and largest, also
-separately for the puts that raise the parameter and those that lower it. With
+only the newest frame (and, while a put waits to show, not reading its columns). The
+summary gives the latencies' median and largest, also separately for the puts that raise
+the parameter and those that lower it, and the server's own figure from its stats
+(`put_to_frame`: from the put's arrival to the frame's publication). With
 `--check-errors` it first puts a malformed value and expects the rejection on
 `imps/<NAME>/error`.
 
@@ -47,14 +49,15 @@ SIZES = {
 }
 
 
-def decode(payload):
-    """A PointCloud's columns by field name."""
+def decode(payload, columns=True):
+    """A PointCloud, its point count and its columns by field name (none unless `columns`:
+    reading them point by point is the slow part)."""
     pc = PointCloud()
     pc.ParseFromString(payload)
     stride = pc.point_stride
     n = len(pc.data) // stride if stride else 0
     cols = {}
-    for f in pc.fields:
+    for f in pc.fields if columns else ():
         fmt = "<" + SIZES[f.type]
         cols[f.name] = [struct.unpack_from(fmt, pc.data, i * stride + f.offset)[0] for i in range(n)]
     return pc, n, cols
@@ -148,22 +151,28 @@ def main():
                 if t_recv >= last_put[1] and value is not None and abs(value - last_put[0]) <= 1e-12:
                     reflected_at = t_recv
                     break
-        t_recv, payload, encoding, attachment = items[-1]
         seen += 1
-        pc, n, cols = decode(payload)
+        t_recv, payload, encoding, attachment = items[-1]
+        # While a put waits to show, the columns are not read: in Python that takes
+        # milliseconds, during which the arrival of the next frame could not be timed.
+        waiting = last_put is not None and reflected_at is None
+        pc, n, cols = decode(payload, columns=not waiting)
         meta = json.loads(attachment)
         value = meta.get("params", {}).get(args.param)
-        p, nd = cols["pressure"], cols["number_density"]
+        ranges = ""
+        if cols:
+            p, nd = cols["pressure"], cols["number_density"]
+            ranges = (f" p=[{min(p):.1f}, {max(p):.1f}] mean {sum(p) / n:.1f} Pa "
+                      f"n=[{min(nd):.3f}, {max(nd):.3f}]")
         print(
             f"frame step={meta.get('step')} t={pc.timestamp.seconds + pc.timestamp.nanos * 1e-9:.4f} "
-            f"particles={n} encoding={encoding} p=[{min(p):.1f}, {max(p):.1f}] mean {sum(p) / n:.1f} Pa "
-            f"n=[{min(nd):.3f}, {max(nd):.3f}] {args.param}={value}",
+            f"particles={n} encoding={encoding}{ranges} {args.param}={value}",
             flush=True,
         )
+        if waiting:
+            continue  # not yet: wait for the next frame
         if last_put is not None:
             v, t_put, raised = last_put
-            if reflected_at is None:
-                continue  # not yet: wait for the next frame
             latencies.append(reflected_at - t_put)
             by_direction["raise" if raised else "lower"].append(reflected_at - t_put)
             print(f"reflected {args.param}={v} after {1e3 * (reflected_at - t_put):.2f} ms", flush=True)
@@ -188,6 +197,8 @@ def main():
         "latency_ms_median_lower": median_ms(by_direction["lower"]),
         "last_stats_step": stats.get("step"),
         "recomputes": stats.get("wall_updates", {}).get("recomputes"),
+        # The server's own figure, from the put's arrival to its frame's publication.
+        "server_put_to_frame": stats.get("put_to_frame"),
     }
     print(f"summary: {json.dumps(summary)}", flush=True)
     for s in (sub_frames, sub_errors, sub_stats):

@@ -5,12 +5,14 @@
 //!
 //! - [`keys`]: the key space under `imps/<NAME>/`;
 //! - [`session`]: the Zenoh configuration (explicit endpoints, no multicast scouting);
+//! - [`latency`]: the put-to-frame latency of wall parameters, as the server sees it;
 //! - [`sink`]: frames through the [`Sink`](crate::io::Sink) interface;
 //! - [`stepper`]: the stepping loop, which owns the simulation and its wall driver;
 //!   network callbacks only enqueue [`stepper::Command`]s that the loop handles at step
 //!   boundaries.
 
 pub mod keys;
+pub mod latency;
 pub mod session;
 pub mod sink;
 pub mod stepper;

@@ -5,6 +5,7 @@
 //! [`Status`] (the loop answers step queries with them and counts rejected inputs there).
 
 use super::keys::KeySpace;
+use super::latency::PutLatency;
 use crate::io::foxglove::{encode_point_cloud, POINT_CLOUD_SCHEMA};
 use crate::io::stats::{frame_attachment, step_stats};
 use crate::io::summary::Summary;
@@ -28,6 +29,8 @@ pub struct Status {
     pub rejected: usize,
     /// The stats published with the last frame.
     pub stats: Value,
+    /// The parameter puts waiting to show in a frame, and their latencies.
+    pub latency: PutLatency,
 }
 
 /// The status, also after a thread panicked holding it.
@@ -118,7 +121,7 @@ impl ZenohSink {
 
     /// The stats of the last step (`docs/zenoh.md`): the step's record and the publishing
     /// counters.
-    fn stats_json(&self, rejected: usize, frames: usize) -> Value {
+    fn stats_json(&self, rejected: usize, frames: usize, latency: &PutLatency) -> Value {
         let Some((st, particles, step_seconds, wall)) = &self.last else {
             return Value::Null;
         };
@@ -137,6 +140,7 @@ impl ZenohSink {
             rejected,
             self.lockstep,
         );
+        m.insert("put_to_frame".into(), json!(latency.summary()));
         Value::Object(m)
     }
 }
@@ -168,14 +172,15 @@ impl<const D: usize> Sink<D> for ZenohSink {
     fn frame(&mut self, frame: &Frame<D>) -> SinkResult {
         let t = Instant::now();
         self.publish(frame)?;
-        self.last_frame_seconds = t.elapsed().as_secs_f64();
-        let (rejected, frames) = {
+        let published = Instant::now();
+        self.last_frame_seconds = published.duration_since(t).as_secs_f64();
+        let stats = {
             let mut st = lock(&self.status);
             st.frames += 1;
             st.frame_seconds += self.last_frame_seconds;
-            (st.rejected, st.frames)
+            st.latency.frame_published(&self.params, published);
+            self.stats_json(st.rejected, st.frames, &st.latency)
         };
-        let stats = self.stats_json(rejected, frames);
         self.stats
             .put(stats.to_string())
             .wait()

@@ -12,6 +12,7 @@
 //! its error reply) and the run goes on unchanged.
 
 use super::keys::KeySpace;
+use super::latency::PutLatencySummary;
 use super::session::{config, SessionOptions};
 use super::sink::{lock, Status, ZenohSink};
 use crate::io::stats::params_with_ranges;
@@ -26,7 +27,7 @@ use serde_json::json;
 use std::collections::VecDeque;
 use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use zenoh::bytes::Encoding;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
@@ -99,18 +100,23 @@ pub struct ServeSummary {
     /// Parameter changes applied and inputs rejected.
     pub params_applied: usize,
     pub rejected: usize,
+    /// From each accepted parameter put's arrival to the publication of the first frame
+    /// computed with its value.
+    pub put_to_frame: PutLatencySummary,
     pub wall_updates: WallUpdateStats,
     pub run: Summary,
 }
 
 /// An input from the network, handled by the loop at the next step boundary.
 pub enum Command {
-    /// A put on `param/<PARAM>` (`name` is what follows `param/`).
+    /// A put on `param/<PARAM>` (`name` is what follows `param/`), `received` when its
+    /// sample arrived (the start of its put-to-frame latency).
     Param {
         key: String,
         name: String,
         payload: Vec<u8>,
         delete: bool,
+        received: Instant,
     },
     /// A query on `params`.
     Params(Query),
@@ -183,6 +189,7 @@ impl Server<'_> {
                 name,
                 payload,
                 delete,
+                received,
             } => {
                 if delete {
                     return self.reject(&key, &payload, "a delete is not a parameter value", None);
@@ -191,9 +198,11 @@ impl Server<'_> {
                     runner
                         .set_params(&[(name.clone(), v)])
                         .map_err(|e| e.to_string())
+                        .map(|()| v)
                 });
-                if let Err(reason) = queued {
-                    self.reject(&key, &payload, &reason, None)
+                match queued {
+                    Ok(v) => lock(&self.status).latency.wait_for(name, v, received),
+                    Err(reason) => self.reject(&key, &payload, &reason, None),
                 }
             }
             Command::Params(q) => {
@@ -381,6 +390,7 @@ pub(crate) fn declare_inputs(
                 name,
                 payload: s.payload().to_bytes().into_owned(),
                 delete: s.kind() == SampleKind::Delete,
+                received: Instant::now(),
             });
         })
         .wait()
@@ -504,6 +514,7 @@ fn serve_dim<const D: usize>(
         step_seconds: runner.step_seconds(),
         params_applied: runner.params_applied(),
         rejected: st.rejected,
+        put_to_frame: st.latency.summary(),
         wall_updates: runner.wall_stats().clone(),
         run,
     })
