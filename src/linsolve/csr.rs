@@ -6,8 +6,15 @@
 
 use rayon::prelude::*;
 
-/// Number of vector entries per reduction chunk (also the rayon work unit).
+/// Number of vector entries per reduction chunk (also the rayon work unit of the vector
+/// kernels).
 pub(crate) const CHUNK: usize = 2048;
+
+/// Rows per rayon work unit of the parallel SpMV: finer than [`CHUNK`], so that two
+/// threads share a few thousand rows evenly (the paper case's 2,355 rows are 10 pieces,
+/// not a chunk of 2048 and one of 307). The SpMV has no reduction, so this does not
+/// change the result.
+const SPMV_ROWS: usize = 256;
 
 /// Column index type of a CSR view (`u32` halves the index traffic of the SpMV).
 pub(crate) trait ColIdx: Copy + Send + Sync {
@@ -176,13 +183,7 @@ impl CsrMatrix {
     pub fn mul_vec_par(&self, x: &[f64], y: &mut [f64], parallel: bool) {
         assert_eq!(x.len(), self.n);
         assert_eq!(y.len(), self.n);
-        if parallel {
-            y.par_chunks_mut(CHUNK)
-                .enumerate()
-                .for_each(|(c, yc)| spmv_rows(CsrView::of(self), c * CHUNK, x, yc));
-        } else {
-            spmv_rows(CsrView::of(self), 0, x, y);
-        }
+        spmv(CsrView::of(self), x, y, parallel);
     }
 
     /// The diagonal entries (0 where a row has no diagonal entry).
@@ -314,13 +315,31 @@ mod avx2 {
     }
 }
 
-/// `q = A p` and returns `p . q`, deterministic for any thread count.
+/// `y = A x`, in pieces of [`SPMV_ROWS`] rows on rayon when `parallel`.
+fn spmv<C: ColIdx>(a: CsrView<'_, C>, x: &[f64], y: &mut [f64], parallel: bool) {
+    if parallel {
+        y.par_chunks_mut(SPMV_ROWS)
+            .enumerate()
+            .for_each(|(k, yk)| spmv_rows(a, k * SPMV_ROWS, x, yk));
+    } else {
+        spmv_rows(a, 0, x, y);
+    }
+}
+
+/// `q = A p` and returns `p . q`, deterministic for any thread count. In parallel the
+/// SpMV runs first (in [`SPMV_ROWS`] pieces) and the dot product after it, on the calling
+/// thread (its chunks in order, the same sum as the fused sequential pass; a few
+/// microseconds, less than handing it to the pool).
 pub(crate) fn spmv_dot<C: ColIdx>(
     a: CsrView<'_, C>,
     p: &[f64],
     q: &mut [f64],
     parallel: bool,
 ) -> f64 {
+    if parallel {
+        spmv(a, p, q, true);
+        return dot(p, q, false);
+    }
     let chunk = |c: usize, qc: &mut [f64]| -> f64 {
         let first = c * CHUNK;
         spmv_rows(a, first, p, qc);

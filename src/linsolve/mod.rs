@@ -81,8 +81,9 @@ pub struct SolverParams {
     /// Relative residual target `||b - A x|| / ||b||`.
     pub tolerance: f64,
     pub max_iterations: usize,
-    /// Use rayon for the CG kernels (and faer's parallelism for Cholesky) when
-    /// `n > parallel_threshold`. `usize::MAX` disables threading.
+    /// Use rayon for the CG kernels when `n > parallel_threshold` (`usize::MAX` disables
+    /// threading; the sparse Cholesky uses faer's parallelism above 20,000 unknowns and
+    /// only where this allows it).
     pub parallel_threshold: usize,
 }
 
@@ -93,7 +94,10 @@ impl Default for SolverParams {
             preconditioner: Preconditioner::Jacobi,
             tolerance: 1e-8,
             max_iterations: 2000,
-            parallel_threshold: 20_000,
+            // Two threads gain from about 2,000 unknowns on (the paper case's 2,355: PPE
+            // 2.0-2.2 -> 1.44-1.46 s over 1000 steps; docs/performance.md, "Two threads
+            // in the PCG").
+            parallel_threshold: 2_000,
         }
     }
 }
@@ -212,7 +216,9 @@ impl PpeSolver {
         }
         match params.method {
             Method::Cholesky => {
-                let par = if parallel {
+                // (faer's parallel factorisation from 20,000 unknowns, as before the CG's
+                // threshold came down to 2,000: not measured below.)
+                let par = if parallel && n > CHOLESKY_PARALLEL_FROM {
                     faer::Par::rayon(0)
                 } else {
                     faer::Par::Seq
@@ -389,6 +395,9 @@ impl PpeSolver {
         }
     }
 }
+
+/// Unknowns above which the sparse Cholesky uses faer's parallelism.
+const CHOLESKY_PARALLEL_FROM: usize = 20_000;
 
 fn all_finite(v: &[f64]) -> bool {
     // sum-of-products trick is not NaN-safe for overflow; a plain scan is cheap enough.
