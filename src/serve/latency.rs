@@ -3,6 +3,7 @@
 //! first frame computed with its value (`docs/zenoh.md`, "Stats"). It leaves out the
 //! network and the controller, so a controller can tell its own share from the server's.
 
+use crate::study::table::median;
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::time::Instant;
@@ -18,6 +19,8 @@ pub struct PutLatency {
     waiting: Vec<(String, f64, Instant)>,
     /// The latest latencies in seconds, oldest first.
     recent: VecDeque<f64>,
+    /// The median of `recent`, updated when a latency is added (not at every frame).
+    median: Option<f64>,
     count: usize,
     max: f64,
 }
@@ -53,6 +56,9 @@ impl PutLatency {
             }
             !is_shown
         });
+        if shown.is_empty() {
+            return;
+        }
         for s in shown {
             if self.recent.len() == WINDOW {
                 self.recent.pop_front();
@@ -61,24 +67,15 @@ impl PutLatency {
             self.count += 1;
             self.max = self.max.max(s);
         }
+        self.median = Some(median(self.recent.make_contiguous()));
     }
 
     pub fn summary(&self) -> PutLatencySummary {
-        let median = (!self.recent.is_empty()).then(|| {
-            let mut v: Vec<f64> = self.recent.iter().copied().collect();
-            v.sort_by(f64::total_cmp);
-            let m = v.len() / 2;
-            if v.len() % 2 == 1 {
-                v[m]
-            } else {
-                0.5 * (v[m - 1] + v[m])
-            }
-        });
         PutLatencySummary {
             count: self.count,
             waiting: self.waiting.len(),
             last_seconds: self.recent.back().copied(),
-            median_seconds: median,
+            median_seconds: self.median,
             max_seconds: (self.count > 0).then_some(self.max),
         }
     }
