@@ -69,22 +69,149 @@ impl<'a> CsrView<'a, usize> {
 }
 
 impl<'a> CsrView<'a, u32> {
-    /// A view of `a` with its columns converted to `u32` in `buf` (12 instead of 16 bytes
-    /// per entry in the SpMV). `None` when a column does not fit or is not below `a.n`.
-    pub(crate) fn with_u32_cols(a: &'a CsrMatrix, buf: &'a mut Vec<u32>) -> Option<Self> {
-        let limit = a.n.min(u32::MAX as usize);
-        if a.row_ptr.len() != a.n + 1 || a.col.iter().any(|&c| c >= limit) {
-            return None;
-        }
-        buf.clear();
-        buf.extend(a.col.iter().map(|&c| c as u32));
-        Some(Self {
+    /// A view of `a` with the `u32` columns that [`check_rows`] wrote into `col32`.
+    fn checked(a: &'a CsrMatrix, col32: &'a [u32]) -> Self {
+        Self {
             row_ptr: &a.row_ptr,
-            col: &buf[..],
+            col: col32,
             val: &a.val,
             cols_checked: true,
-        })
+        }
     }
+}
+
+/// What [`check_rows`] found in a block of rows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct RowCheck {
+    /// Row pointers ascending and every column below `n`.
+    structure: bool,
+    /// Every value finite.
+    finite: bool,
+    /// The first row without a positive diagonal entry.
+    bad_diagonal: Option<usize>,
+}
+
+impl RowCheck {
+    const OK: Self = Self {
+        structure: true,
+        finite: true,
+        bad_diagonal: None,
+    };
+
+    /// Blocks combined in row order.
+    fn and(self, later: Self) -> Self {
+        Self {
+            structure: self.structure & later.structure,
+            finite: self.finite & later.finite,
+            bad_diagonal: self.bad_diagonal.or(later.bad_diagonal),
+        }
+    }
+}
+
+/// The check of [`check_rows`] for rows `first .. first + inv_diag.len()`; `col32` (when
+/// given) receives the block's columns, from entry `row_ptr[first]` on.
+fn check_block(
+    a: &CsrMatrix,
+    first: usize,
+    inv_diag: &mut [f64],
+    mut col32: Option<&mut [u32]>,
+) -> RowCheck {
+    let (n, rp) = (a.n, &a.row_ptr);
+    let base = rp[first];
+    let mut out = RowCheck::OK;
+    for (k, inv) in inv_diag.iter_mut().enumerate() {
+        let i = first + k;
+        let (s, e) = (rp[i], rp[i + 1]);
+        if s > e || e > a.col.len() {
+            out.structure = false;
+            return out;
+        }
+        let (cs, vs) = (&a.col[s..e], &a.val[s..e]);
+        // branch-free folds over the row, which the compiler vectorises
+        out.structure &= cs.iter().fold(true, |ok, &c| ok & (c < n));
+        out.finite &= vs.iter().fold(true, |ok, v| ok & v.is_finite());
+        let d = cs.iter().position(|&c| c == i).map_or(0.0, |j| vs[j]);
+        if (d.is_nan() || d <= 0.0) && out.bad_diagonal.is_none() {
+            out.bad_diagonal = Some(i);
+        }
+        *inv = 1.0 / d;
+        if let Some(c32) = col32.as_deref_mut() {
+            for (o, &c) in c32[s - base..e - base].iter_mut().zip(cs) {
+                *o = c as u32;
+            }
+        }
+    }
+    out
+}
+
+/// One pass over the rows of `a` (in blocks of [`SPMV_ROWS`] rows on rayon when
+/// `parallel`) that checks what the PCG relies on and prepares what it reads: the
+/// structure (ascending row pointers, every column below `n`; `DimensionMismatch`), finite
+/// values (`NonFinite`) and a positive diagonal entry in every row (`BadDiagonal`, the
+/// first such row), reported in that order. Fills `inv_diag` with the inverse diagonal
+/// and, with `col32`, returns a view of `a` with its columns as `u32` there (12 instead of
+/// 16 bytes per entry in the SpMV; `None` when `n` does not fit in `u32`).
+///
+/// The checks and conversions of one row do not depend on the others, so the result is
+/// the same for any number of threads.
+pub(crate) fn check_rows<'a>(
+    a: &'a CsrMatrix,
+    inv_diag: &mut Vec<f64>,
+    col32: Option<&'a mut Vec<u32>>,
+    parallel: bool,
+) -> Result<Option<CsrView<'a, u32>>, super::SolveError> {
+    use super::SolveError;
+    let n = a.n;
+    let rp = &a.row_ptr;
+    let nnz = a.col.len();
+    if rp.len() != n + 1 || rp[0] != 0 || rp[n] != nnz || a.val.len() != nnz {
+        return Err(SolveError::DimensionMismatch(format!(
+            "CSR structure incomplete or inconsistent (n = {n}, rows pushed = {})",
+            a.rows_pushed()
+        )));
+    }
+    // the blocks' first entries must ascend for the columns to be split between them
+    let starts_ascend = rp.iter().step_by(SPMV_ROWS).chain([&nnz]).is_sorted();
+    let mut col32 = col32.filter(|_| n <= u32::MAX as usize && starts_ascend);
+    if let Some(c) = col32.as_deref_mut() {
+        // every slot is written below: only new ones need initialising
+        c.resize(nnz, 0);
+    }
+    inv_diag.resize(n, 0.0);
+    let check = if parallel && starts_ascend {
+        // the column buffer cut at the blocks' first entries
+        let mut pieces: Vec<Option<&mut [u32]>> = Vec::with_capacity(n / SPMV_ROWS + 1);
+        let mut rest = col32.as_deref_mut().map(|c| &mut c[..]);
+        for b in 0..n.div_ceil(SPMV_ROWS) {
+            let len = rp[((b + 1) * SPMV_ROWS).min(n)] - rp[b * SPMV_ROWS];
+            pieces.push(rest.take().map(|r| {
+                let (head, tail) = r.split_at_mut(len);
+                rest = Some(tail);
+                head
+            }));
+        }
+        let checks: Vec<RowCheck> = inv_diag
+            .par_chunks_mut(SPMV_ROWS)
+            .zip(pieces)
+            .enumerate()
+            .map(|(b, (inv, c32))| check_block(a, b * SPMV_ROWS, inv, c32))
+            .collect();
+        checks.into_iter().fold(RowCheck::OK, RowCheck::and)
+    } else {
+        check_block(a, 0, inv_diag, col32.as_deref_mut().map(|c| &mut c[..]))
+    };
+    if !check.structure {
+        return Err(SolveError::DimensionMismatch(format!(
+            "CSR structure inconsistent (n = {n}): row pointers not ascending or a column out of range"
+        )));
+    }
+    if !check.finite {
+        return Err(SolveError::NonFinite);
+    }
+    if let Some(row) = check.bad_diagonal {
+        return Err(SolveError::BadDiagonal { row });
+    }
+    Ok(col32.map(|c| CsrView::checked(a, c)))
 }
 
 /// Compressed sparse rows, full symmetric pattern, diagonal entry present in every row.

@@ -179,12 +179,6 @@ impl PpeSolver {
         params: &SolverParams,
     ) -> Result<SolveInfo, SolveError> {
         let n = a.n;
-        if !a.is_complete() {
-            return Err(SolveError::DimensionMismatch(format!(
-                "CSR structure incomplete or inconsistent (n = {n}, rows pushed = {})",
-                a.rows_pushed()
-            )));
-        }
         if b.len() != n || x.len() != n {
             return Err(SolveError::DimensionMismatch(format!(
                 "n = {n}, b.len() = {}, x.len() = {}",
@@ -192,10 +186,37 @@ impl PpeSolver {
                 x.len()
             )));
         }
-        if !all_finite(&a.val) || !all_finite(b) || !all_finite(x) {
-            return Err(SolveError::NonFinite);
-        }
         let parallel = n > params.parallel_threshold && rayon::current_num_threads() > 1;
+        // The matrix's structure, values and diagonal (validated for every method; Jacobi
+        // uses the inverse diagonal, the PCG the `u32` columns), in one pass.
+        let mut col32 = std::mem::take(&mut self.col32);
+        let checked = csr::check_rows(
+            a,
+            &mut self.inv_diag,
+            (params.method == Method::Cg).then_some(&mut col32),
+            parallel,
+        );
+        let res = match checked {
+            Err(e) => Err(e),
+            Ok(_) if !all_finite(b) || !all_finite(x) => Err(SolveError::NonFinite),
+            Ok(view) => self.solve_checked(a, view, b, x, params, parallel),
+        };
+        self.col32 = col32;
+        res
+    }
+
+    /// [`PpeSolver::solve`] once [`csr::check_rows`] has passed (`view`: `a` with `u32`
+    /// columns, for the PCG).
+    fn solve_checked(
+        &mut self,
+        a: &CsrMatrix,
+        view: Option<CsrView<'_, u32>>,
+        b: &[f64],
+        x: &mut [f64],
+        params: &SolverParams,
+        parallel: bool,
+    ) -> Result<SolveInfo, SolveError> {
+        let n = a.n;
         let bnorm = dot(b, b, parallel).sqrt();
         if bnorm == 0.0 {
             x.fill(0.0);
@@ -204,15 +225,6 @@ impl PpeSolver {
                 residual: 0.0,
                 converged: true,
             });
-        }
-        // Diagonal (validated for every method; Jacobi uses its inverse).
-        self.inv_diag.resize(n, 0.0);
-        for i in 0..n {
-            let d = a.diagonal_entry(i);
-            if d.is_nan() || d <= 0.0 {
-                return Err(SolveError::BadDiagonal { row: i });
-            }
-            self.inv_diag[i] = 1.0 / d;
         }
         match params.method {
             Method::Cholesky => {
@@ -242,16 +254,11 @@ impl PpeSolver {
                     converged: true,
                 })
             }
-            Method::Cg => {
-                // 32-bit column indices: 12 instead of 16 bytes per entry in the SpMV
-                let mut col32 = std::mem::take(&mut self.col32);
-                let res = match CsrView::with_u32_cols(a, &mut col32) {
-                    Some(view) => self.pcg(a, view, b, x, params, bnorm, parallel),
-                    None => self.pcg(a, CsrView::of(a), b, x, params, bnorm, parallel),
-                };
-                self.col32 = col32;
-                res
-            }
+            // 32-bit column indices where they fit: 12 instead of 16 bytes per entry
+            Method::Cg => match view {
+                Some(view) => self.pcg(a, view, b, x, params, bnorm, parallel),
+                None => self.pcg(a, CsrView::of(a), b, x, params, bnorm, parallel),
+            },
         }
     }
 

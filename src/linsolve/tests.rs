@@ -406,8 +406,10 @@ fn spmv_kernels_bit_identical() {
         let s = mps_lattice_n(dim, n, 1e-2, 11);
         let a = &s.a;
         let x: Vec<f64> = (0..a.n).map(|i| (i as f64 * 0.37).sin() + 0.1).collect();
-        let mut buf = Vec::new();
-        let v32 = csr::CsrView::with_u32_cols(a, &mut buf).expect("columns fit u32");
+        let (mut buf, mut inv) = (Vec::new(), Vec::new());
+        let v32 = csr::check_rows(a, &mut inv, Some(&mut buf), false)
+            .expect("a valid matrix")
+            .expect("columns fit u32");
         let v64 = csr::CsrView::of(a);
         let (mut q32, mut q64) = (vec![0.0; a.n], vec![0.0; a.n]);
         for parallel in [false, true] {
@@ -679,5 +681,51 @@ fn amg_reused_buffers_give_the_same_bits() {
     for _ in 0..2 {
         assert_eq!(solve(&mut solver, &s2), fresh2);
         assert_eq!(solve(&mut solver, &s3), fresh3);
+    }
+}
+
+/// The one-pass check of the PCG's input gives the same inverse diagonal and `u32`
+/// columns on one thread as in blocks on rayon, and reports the first bad row whichever
+/// block it lies in.
+#[test]
+fn check_rows_same_in_blocks_and_first_bad_row() {
+    let s = mps_lattice_n(2, 3_000, 1e-2, 5);
+    let a = &s.a;
+    let (mut c_seq, mut c_par, mut d_seq, mut d_par) = (vec![], vec![], vec![], vec![]);
+    csr::check_rows(a, &mut d_seq, Some(&mut c_seq), false).unwrap();
+    csr::check_rows(a, &mut d_par, Some(&mut c_par), true).unwrap();
+    assert_eq!(c_seq, c_par);
+    assert!(c_seq.iter().zip(&a.col).all(|(&u, &c)| u as usize == c));
+    assert!(d_seq
+        .iter()
+        .zip(&d_par)
+        .all(|(u, v)| u.to_bits() == v.to_bits()));
+    assert!((0..a.n).all(|i| d_seq[i] == 1.0 / a.diagonal_entry(i)));
+    // two rows without a positive diagonal, in different blocks: the first is reported
+    let mut bad = a.clone();
+    for row in [2_900, 700] {
+        let k = (bad.row_ptr[row]..bad.row_ptr[row + 1])
+            .find(|&k| bad.col[k] == row)
+            .unwrap();
+        bad.val[k] = -1.0;
+    }
+    for parallel in [false, true] {
+        let r = csr::check_rows(&bad, &mut d_par, Some(&mut c_par), parallel);
+        assert_eq!(r.err(), Some(SolveError::BadDiagonal { row: 700 }));
+    }
+    // a column out of range comes before a bad diagonal; a NaN before it too
+    let mut oob = bad.clone();
+    oob.col[oob.row_ptr[1_500]] = oob.n;
+    let mut nan = bad.clone();
+    nan.val[nan.row_ptr[2_000]] = f64::NAN;
+    for parallel in [false, true] {
+        let r = csr::check_rows(&oob, &mut d_par, Some(&mut c_par), parallel);
+        assert!(
+            matches!(r, Err(SolveError::DimensionMismatch(_))),
+            "{:?}",
+            r.err()
+        );
+        let r = csr::check_rows(&nan, &mut d_par, None, parallel);
+        assert_eq!(r.err(), Some(SolveError::NonFinite));
     }
 }
