@@ -114,32 +114,42 @@ fn check_block(
     a: &CsrMatrix,
     first: usize,
     inv_diag: &mut [f64],
-    mut col32: Option<&mut [u32]>,
+    col32: Option<&mut [u32]>,
 ) -> RowCheck {
-    let (n, rp) = (a.n, &a.row_ptr);
-    let base = rp[first];
-    let mut out = RowCheck::OK;
+    let n = a.n;
+    let rp = &a.row_ptr[first..=first + inv_diag.len()];
+    let (base, end) = (rp[0], rp[rp.len() - 1]);
+    // (Each check is a branch-free fold over the block's entries, which the compiler
+    // vectorises; only the diagonal is looked up row by row.)
+    let ascending = rp.windows(2).fold(true, |ok, w| ok & (w[0] <= w[1]));
+    if !ascending || base > end || end > a.col.len() {
+        return RowCheck {
+            structure: false,
+            ..RowCheck::OK
+        };
+    }
+    let (cs, vs) = (&a.col[base..end], &a.val[base..end]);
+    let mut out = RowCheck {
+        structure: cs.iter().fold(true, |ok, &c| ok & (c < n)),
+        finite: vs.iter().fold(true, |ok, v| ok & v.is_finite()),
+        bad_diagonal: None,
+    };
+    if let Some(c32) = col32 {
+        for (o, &c) in c32.iter_mut().zip(cs) {
+            *o = c as u32;
+        }
+    }
     for (k, inv) in inv_diag.iter_mut().enumerate() {
         let i = first + k;
-        let (s, e) = (rp[i], rp[i + 1]);
-        if s > e || e > a.col.len() {
-            out.structure = false;
-            return out;
-        }
-        let (cs, vs) = (&a.col[s..e], &a.val[s..e]);
-        // branch-free folds over the row, which the compiler vectorises
-        out.structure &= cs.iter().fold(true, |ok, &c| ok & (c < n));
-        out.finite &= vs.iter().fold(true, |ok, v| ok & v.is_finite());
-        let d = cs.iter().position(|&c| c == i).map_or(0.0, |j| vs[j]);
+        let (s, e) = (rp[k] - base, rp[k + 1] - base);
+        let d = cs[s..e]
+            .iter()
+            .position(|&c| c == i)
+            .map_or(0.0, |j| vs[s + j]);
         if (d.is_nan() || d <= 0.0) && out.bad_diagonal.is_none() {
             out.bad_diagonal = Some(i);
         }
         *inv = 1.0 / d;
-        if let Some(c32) = col32.as_deref_mut() {
-            for (o, &c) in c32[s - base..e - base].iter_mut().zip(cs) {
-                *o = c as u32;
-            }
-        }
     }
     out
 }
