@@ -192,7 +192,12 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             wall_speed: Vec::new(),
             dt_max,
             backup: Default::default(),
-            skin: 0.4 * l,
+            // The neighbour list's skin: wider means fewer rebuilds but longer lists for
+            // the pair pass of every step. 0.6 l against 0.4 l, one thread: the sphere
+            // 2.64-2.81 -> 2.57-2.58 us per particle-step, the 5,000-particle dam break
+            // 0.94-1.01 -> 0.92-0.93, the paper case 1.51-1.61 -> 1.50; 0.8 l gains no
+            // more (docs/performance.md, "The PPE's input check in one parallel pass").
+            skin: 0.6 * l,
             settings,
             wall,
             constants,
