@@ -119,7 +119,7 @@ fn check_block(
     let n = a.n;
     let rp = &a.row_ptr[first..=first + inv_diag.len()];
     let (base, end) = (rp[0], rp[rp.len() - 1]);
-    // (Each check is a branch-free fold over the block's entries, which the compiler
+    // (Each check is a branch-free pass over the block's entries, which the compiler
     // vectorises; only the diagonal is looked up row by row.)
     let ascending = rp.windows(2).fold(true, |ok, w| ok & (w[0] <= w[1]));
     if !ascending || base > end || end > a.col.len() {
@@ -131,7 +131,7 @@ fn check_block(
     let (cs, vs) = (&a.col[base..end], &a.val[base..end]);
     let mut out = RowCheck {
         structure: cs.iter().fold(true, |ok, &c| ok & (c < n)),
-        finite: vs.iter().fold(true, |ok, v| ok & v.is_finite()),
+        finite: super::all_finite(vs),
         bad_diagonal: None,
     };
     if let Some(c32) = col32 {
@@ -141,11 +141,7 @@ fn check_block(
     }
     for (k, inv) in inv_diag.iter_mut().enumerate() {
         let i = first + k;
-        let (s, e) = (rp[k] - base, rp[k + 1] - base);
-        let d = cs[s..e]
-            .iter()
-            .position(|&c| c == i)
-            .map_or(0.0, |j| vs[s + j]);
+        let d = a.diagonal_entry(i);
         if (d.is_nan() || d <= 0.0) && out.bad_diagonal.is_none() {
             out.bad_diagonal = Some(i);
         }
