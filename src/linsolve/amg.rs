@@ -36,12 +36,12 @@
 //! with sums in a fixed order, so the preconditioner (and the PCG result) is bit-identical
 //! for any number of rayon threads; the PCG's own kernels stay parallel.
 
-use super::csr::{row_dot, CsrMatrix};
+use super::csr::{dot_seq, row_dot, CsrMatrix};
 
 /// Not in any aggregate (excluded from the coarse grid).
-const NONE: u32 = u32::MAX;
+pub(super) const NONE: u32 = u32::MAX;
 /// Not yet aggregated (during the matching).
-const UNSET: u32 = u32::MAX - 1;
+pub(super) const UNSET: u32 = u32::MAX - 1;
 
 /// Tuning of [`Amg`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -82,8 +82,8 @@ impl Default for AmgParams {
 /// diagonal entry, its strictly upper entries (the order the MPS assembly produces, so
 /// that the fine level is a plain copy).
 #[derive(Clone, Debug, Default)]
-struct LevelMat {
-    n: usize,
+pub(super) struct LevelMat {
+    pub(super) n: usize,
     /// Row `i` is `ptr[i]..ptr[i + 1]`; its diagonal entry is at `dpos[i]`.
     ptr: Vec<usize>,
     dpos: Vec<usize>,
@@ -353,7 +353,7 @@ fn pair(m: &LevelMat, theta: f64, dd: f64, agg: &mut Vec<u32>) -> usize {
 /// is not strongly diagonally dominant forms an aggregate with its up to `size - 1`
 /// strongest not yet aggregated neighbours with `-a_ij >= theta max_k (-a_ik)` (the first
 /// in row order on ties). Returns the number of aggregates.
-fn greedy(m: &LevelMat, theta: f64, dd: f64, size: usize, agg: &mut Vec<u32>) -> usize {
+pub(super) fn greedy(m: &LevelMat, theta: f64, dd: f64, size: usize, agg: &mut Vec<u32>) -> usize {
     agg.clear();
     agg.resize(m.n, UNSET);
     let mut nc = 0u32;
@@ -387,7 +387,7 @@ fn off_diagonal_sum(i: usize, cs: &[u32], vs: &[f64]) -> f64 {
 /// The diagonal is never a candidate: it is positive, so `-a_ii` is below the threshold.
 #[inline]
 #[allow(clippy::too_many_arguments)]
-fn greedy_row(
+pub(super) fn greedy_row(
     i: usize,
     cs: &[u32],
     vs: &[f64],
@@ -398,7 +398,8 @@ fn greedy_row(
     agg: &mut [u32],
     nc: &mut u32,
 ) {
-    const K: usize = 7;
+    // up to 32 rows per aggregate (the AMG takes 4, the deflation 12)
+    const K: usize = 31;
     if agg[i] != UNSET {
         return;
     }
@@ -438,7 +439,7 @@ fn greedy_row(
 
 /// Scratch of the Galerkin product.
 #[derive(Clone, Debug, Default)]
-struct GalerkinWork {
+pub(super) struct GalerkinWork {
     member_ptr: Vec<usize>,
     members: Vec<u32>,
     marker: Vec<u32>,
@@ -446,11 +447,43 @@ struct GalerkinWork {
     row_col: Vec<u32>,
 }
 
+/// Borrowed compressed rows (row `i` is `ptr[i]..ptr[i + 1]` of `col` and `val`, any order
+/// within a row), the input of [`galerkin`].
+#[derive(Clone, Copy)]
+pub(super) struct Rows<'a> {
+    pub ptr: &'a [usize],
+    pub col: &'a [u32],
+    pub val: &'a [f64],
+}
+
+impl LevelMat {
+    pub(super) fn rows(&self) -> Rows<'_> {
+        Rows {
+            ptr: &self.ptr,
+            col: &self.col,
+            val: &self.val,
+        }
+    }
+}
+
 /// `out = P^T A P` for the piecewise-constant `P` of `agg` (`nc` aggregates); `false` if a
 /// coarse diagonal entry is not positive.
-fn galerkin(
-    a: &LevelMat,
+pub(super) fn galerkin(
+    a: Rows<'_>,
     agg: &[u32],
+    nc: usize,
+    w: &mut GalerkinWork,
+    out: &mut LevelMat,
+) -> bool {
+    galerkin_cols(a, agg, |c| agg[c as usize], nc, w, out)
+}
+
+/// [`galerkin`] with the aggregates of the columns given apart, `col_agg(c)` ([`NONE`]: in
+/// none): the identity for a matrix whose columns are aggregates already (`A P`).
+pub(super) fn galerkin_cols(
+    a: Rows<'_>,
+    agg: &[u32],
+    col_agg: impl Fn(u32) -> u32,
     nc: usize,
     w: &mut GalerkinWork,
     out: &mut LevelMat,
@@ -506,7 +539,7 @@ fn galerkin(
             // four accumulator lanes per coarse column (entry k to lane k mod 4), so that
             // consecutive fine entries of the same aggregate do not wait on each other
             for (k, (&c, &v)) in a.col[s..e].iter().zip(&a.val[s..e]).enumerate() {
-                let cj = agg[c as usize].min(dummy);
+                let cj = col_agg(c).min(dummy);
                 let new = w.marker[cj as usize] != ci32;
                 w.marker[cj as usize] = ci32;
                 w.row_col[len] = cj;
@@ -550,35 +583,44 @@ fn galerkin(
     true
 }
 
-/// Dense Cholesky factor of the coarsest matrix (row-major lower triangle).
+/// Dense Cholesky factor of the coarsest matrix (row-major lower triangle), computed and
+/// applied within the matrix's envelope: row `i` of the factor is zero left of the first
+/// column of row `i` of the matrix (`first[i]`), since the factorisation fills no entry
+/// there. The coarse matrices of the aggregations have a narrow envelope (aggregates are
+/// numbered in the order of their seed rows), so this costs about `n w^2` instead of
+/// `n^3 / 6` for an envelope `w` wide. Sums of products take four lanes (`dot_seq`).
 #[derive(Clone, Debug, Default)]
-struct DenseCholesky {
+pub(super) struct DenseCholesky {
     n: usize,
     l: Vec<f64>,
+    first: Vec<usize>,
     /// Pivots replaced in the last factorisation.
     pivot_fixes: usize,
 }
 
 impl DenseCholesky {
-    fn factor(&mut self, m: &LevelMat) -> bool {
+    pub(super) fn factor(&mut self, m: &LevelMat) -> bool {
         let n = m.n;
         self.n = n;
         self.pivot_fixes = 0;
         self.l.clear();
         self.l.resize(n * n, 0.0);
+        self.first.clear();
         for i in 0..n {
+            let lower = &m.col[m.ptr[i]..=m.dpos[i]];
+            self.first
+                .push(lower.iter().fold(i, |f, &c| f.min(c as usize)));
             for k in m.ptr[i]..=m.dpos[i] {
                 self.l[i * n + m.col[k] as usize] = m.val[k];
             }
         }
-        let l = &mut self.l;
+        let (l, first) = (&mut self.l, &self.first);
         for i in 0..n {
-            for j in 0..=i {
-                let (ri, rj) = (i * n, j * n);
-                let mut s = l[ri + j];
-                for k in 0..j {
-                    s -= l[ri + k] * l[rj + k];
-                }
+            let ri = i * n;
+            for j in first[i]..=i {
+                let rj = j * n;
+                let k0 = first[i].max(first[j]);
+                let mut s = l[ri + j] - dot_seq(&l[ri + k0..ri + j], &l[rj + k0..rj + j]);
                 if i == j {
                     if !s.is_finite() {
                         return false;
@@ -601,19 +643,24 @@ impl DenseCholesky {
         true
     }
 
+    /// Pivots replaced in the last factorisation.
+    pub(super) fn pivot_fixes(&self) -> usize {
+        self.pivot_fixes
+    }
+
     /// `x = A^{-1} b`.
-    fn solve(&self, b: &[f64], x: &mut [f64]) {
+    pub(super) fn solve(&self, b: &[f64], x: &mut [f64]) {
         let (n, l) = (self.n, &self.l);
         for i in 0..n {
-            let row = &l[i * n..i * n + i];
-            let s: f64 = row.iter().zip(&x[..i]).map(|(a, b)| a * b).sum();
-            x[i] = (b[i] - s) / l[i * n + i];
+            let (ri, f) = (i * n, self.first[i]);
+            x[i] = (b[i] - dot_seq(&l[ri + f..ri + i], &x[f..i])) / l[ri + i];
         }
         for i in (0..n).rev() {
-            let xi = x[i] / l[i * n + i];
+            let (ri, f) = (i * n, self.first[i]);
+            let xi = x[i] / l[ri + i];
             x[i] = xi;
-            for k in 0..i {
-                x[k] -= l[i * n + k] * xi;
+            for (xk, &lk) in x[f..i].iter_mut().zip(&l[ri + f..ri + i]) {
+                *xk -= lk * xi;
             }
         }
     }
@@ -740,7 +787,7 @@ impl Amg {
                 } else {
                     pair(src, p.theta, p.dd, &mut self.tmp_agg2)
                 };
-                ok = galerkin(src, &self.tmp_agg2, nc, &mut self.gw, &mut dst);
+                ok = galerkin(src.rows(), &self.tmp_agg2, nc, &mut self.gw, &mut dst);
                 if pass == 0 {
                     std::mem::swap(&mut self.tmp_agg, &mut self.tmp_agg2);
                 } else {
@@ -913,12 +960,12 @@ mod profile {
             let nc = pair(&m0, 0.25, 5.0, &mut agg);
             let mut gw = GalerkinWork::default();
             let mut m1 = LevelMat::default();
-            let t_gal = ms(|| galerkin(&m0, &agg, nc, &mut gw, &mut m1));
+            let t_gal = ms(|| galerkin(m0.rows(), &agg, nc, &mut gw, &mut m1));
             let mut agg2 = Vec::new();
             let t_pair2 = ms(|| pair(&m1, 0.25, 5.0, &mut agg2));
             let nc2 = pair(&m1, 0.25, 5.0, &mut agg2);
             let mut m2 = LevelMat::default();
-            let t_gal2 = ms(|| galerkin(&m1, &agg2, nc2, &mut gw, &mut m2));
+            let t_gal2 = ms(|| galerkin(m1.rows(), &agg2, nc2, &mut gw, &mut m2));
             let mut amg = Amg::new();
             let t_setup = ms(|| amg.setup(a));
             let mut z = vec![0.0; a.n];

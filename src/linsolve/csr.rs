@@ -68,6 +68,13 @@ impl<'a> CsrView<'a, usize> {
     }
 }
 
+impl<'a, C: ColIdx> CsrView<'a, C> {
+    /// The row pointers, columns and values.
+    pub(crate) fn parts(&self) -> (&'a [usize], &'a [C], &'a [f64]) {
+        (self.row_ptr, self.col, self.val)
+    }
+}
+
 impl<'a> CsrView<'a, u32> {
     /// A view of `a` with the `u32` columns that [`check_rows`] wrote into `col32`.
     fn checked(a: &'a CsrMatrix, col32: &'a [u32]) -> Self {

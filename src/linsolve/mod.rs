@@ -25,6 +25,7 @@
 
 mod amg;
 mod csr;
+mod deflation;
 mod faer_backend;
 mod ic0;
 #[doc(hidden)]
@@ -32,6 +33,7 @@ pub mod testgen;
 
 pub use amg::{Amg, AmgParams};
 pub use csr::CsrMatrix;
+pub use deflation::{Deflation, DeflationParams};
 pub use faer_backend::{faer_cg, FaerCgResult};
 pub use ic0::Ic0;
 
@@ -55,6 +57,11 @@ pub enum Preconditioner {
     /// iterations than Jacobi; the setup costs ~10-20 SpMVs and the cycle ~2-3, so it
     /// pays off only when Jacobi needs many iterations; sequential).
     Amg,
+    /// Jacobi with subdomain deflation (see [`Deflation`]): the smooth pressure modes
+    /// across the fluid are solved on aggregates of about 40 rows, so the iterations no
+    /// longer grow with the region's size; the setup costs about two SpMVs, a direction
+    /// a tenth of one more. Plain Jacobi where the aggregation stalls.
+    Deflated,
     /// Plain CG.
     None,
 }
@@ -152,6 +159,7 @@ pub struct PpeSolver {
     col32: Vec<u32>,
     ic0: Ic0,
     amg: Amg,
+    deflation: Deflation,
     cholesky: faer_backend::CholeskyCache,
 }
 
@@ -288,6 +296,13 @@ impl PpeSolver {
         if pre == Preconditioner::Amg && !self.amg.setup(a) {
             return Err(SolveError::NotPositiveDefinite);
         }
+        let deflate = pre == Preconditioner::Deflated && {
+            let (ptr, col, val) = view.parts();
+            match C::as_u32(col) {
+                Some(col) => self.deflation.setup(ptr, col, val, &self.inv_diag),
+                None => false,
+            }
+        };
         let Self {
             r,
             z,
@@ -296,13 +311,14 @@ impl PpeSolver {
             inv_diag,
             ic0,
             amg,
+            deflation,
             ..
         } = self;
 
         // z = M^{-1} r, returns r . z
         let mut precondition = |r: &[f64], z: &mut [f64]| -> f64 {
             match pre {
-                Preconditioner::Jacobi => {
+                Preconditioner::Jacobi | Preconditioner::Deflated => {
                     for ((zi, &ri), &di) in z.iter_mut().zip(r).zip(inv_diag.iter()) {
                         *zi = ri * di;
                     }
@@ -334,8 +350,14 @@ impl PpeSolver {
                 break 'outer;
             }
             // (re)start
+            if deflate {
+                deflation.correct(x, r);
+            }
             let mut rz = precondition(r, z);
             p.copy_from_slice(z);
+            if deflate {
+                deflation.direction(0.0, p, z);
+            }
             loop {
                 let pq = spmv_dot(view, p, q, parallel);
                 if !pq.is_finite() {
@@ -346,7 +368,7 @@ impl PpeSolver {
                 }
                 let alpha = rz / pq;
                 let (rr_new, rz_jac) = match pre {
-                    Preconditioner::Jacobi => update_xr(
+                    Preconditioner::Jacobi | Preconditioner::Deflated => update_xr(
                         alpha,
                         x,
                         r,
@@ -370,14 +392,18 @@ impl PpeSolver {
                     break 'outer;
                 }
                 let rz_new = match pre {
-                    Preconditioner::Jacobi => rz_jac,
+                    Preconditioner::Jacobi | Preconditioner::Deflated => rz_jac,
                     Preconditioner::None => rr,
                     Preconditioner::Ic0 | Preconditioner::Amg => precondition(r, z),
                 };
                 let beta = rz_new / rz;
                 rz = rz_new;
-                let zsrc: &[f64] = if pre == Preconditioner::None { r } else { z };
-                update_p(beta, p, zsrc, parallel);
+                if deflate {
+                    deflation.direction(beta, p, z);
+                } else {
+                    let zsrc: &[f64] = if pre == Preconditioner::None { r } else { z };
+                    update_p(beta, p, zsrc, parallel);
+                }
             }
         }
         // final, true residual

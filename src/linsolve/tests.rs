@@ -1,11 +1,12 @@
 use super::testgen::{mps_lattice, mps_lattice_n};
 use super::*;
 
-const ALL_PRE: [Preconditioner; 4] = [
+const ALL_PRE: [Preconditioner; 5] = [
     Preconditioner::Jacobi,
     Preconditioner::Ic0,
     Preconditioner::None,
     Preconditioner::Amg,
+    Preconditioner::Deflated,
 ];
 
 fn cg(pre: Preconditioner, tol: f64) -> SolverParams {
@@ -159,6 +160,7 @@ fn zero_rhs_gives_zero_solution() {
         cg(Preconditioner::Ic0, 1e-8),
         cg(Preconditioner::None, 1e-8),
         cg(Preconditioner::Amg, 1e-8),
+        cg(Preconditioner::Deflated, 1e-8),
         chol(),
     ] {
         let mut x = vec![1.5; s.a.n];
@@ -317,6 +319,7 @@ fn parallel_result_is_bitwise_identical() {
         cg(Preconditioner::Ic0, 1e-9),
         cg(Preconditioner::None, 1e-9),
         cg(Preconditioner::Amg, 1e-9),
+        cg(Preconditioner::Deflated, 1e-9),
     ] {
         let mut xs = vec![0.0; s.a.n];
         let is = solver
@@ -728,4 +731,67 @@ fn check_rows_same_in_blocks_and_first_bad_row() {
         let r = csr::check_rows(&nan, &mut d_par, None, parallel);
         assert_eq!(r.err(), Some(SolveError::NonFinite));
     }
+}
+
+#[test]
+fn deflation_matches_jacobi_with_fewer_iterations() {
+    // Deflation must converge to the same solution (the corrected start and the
+    // A-orthogonal directions), and take out the smooth modes: a broken projection either
+    // stalls or needs Jacobi's iterations.
+    // (2D at 20,000 unknowns: two aggregation passes, to stay below `max_coarse`)
+    for (dim, n) in [(2, 8000), (2, 20_000), (3, 8000)] {
+        for alpha in [1e-4, 1e-2] {
+            let s = mps_lattice_n(dim, n, alpha, 31);
+            let mut solver = PpeSolver::new();
+            let mut xj = vec![0.0; s.a.n];
+            let ij = solver
+                .solve(&s.a, &s.b, &mut xj, &cg(Preconditioner::Jacobi, 1e-11))
+                .unwrap();
+            let mut xd = vec![0.0; s.a.n];
+            let id = solver
+                .solve(&s.a, &s.b, &mut xd, &cg(Preconditioner::Deflated, 1e-11))
+                .unwrap();
+            let m = solver.deflation.aggregates();
+            assert!(m > 0 && m < s.a.n / 4, "{dim}D: {m} aggregates");
+            assert!(id.residual <= 1e-11 && rel_residual(&s.a, &s.b, &xd) <= 1.0001e-11);
+            let d = max_diff(&xj, &xd) / max_abs(&xj);
+            assert!(d <= 1e-7, "{dim}D alpha {alpha}: {d:e} ({ij:?}, {id:?})");
+            assert!(
+                3 * id.iterations < 2 * ij.iterations,
+                "{dim}D alpha {alpha}: {id:?} vs {ij:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn deflation_left_out_is_plain_jacobi() {
+    // Rows that are all strongly diagonally dominant form no aggregate: the solve is
+    // Jacobi's, bit for bit.
+    let n = 3000;
+    let mut a = CsrMatrix::new(n);
+    for i in 0..n {
+        let mut row = vec![(i, 10.0 + (i % 7) as f64)];
+        if i > 0 {
+            row.push((i - 1, -0.5));
+        }
+        if i + 1 < n {
+            row.push((i + 1, -0.5));
+        }
+        row.sort_by_key(|e| e.0);
+        a.push_row(row.into_iter());
+    }
+    let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.1).sin()).collect();
+    let mut solver = PpeSolver::new();
+    let mut xj = vec![0.0; n];
+    let ij = solver
+        .solve(&a, &b, &mut xj, &cg(Preconditioner::Jacobi, 1e-10))
+        .unwrap();
+    let mut xd = vec![0.0; n];
+    let id = solver
+        .solve(&a, &b, &mut xd, &cg(Preconditioner::Deflated, 1e-10))
+        .unwrap();
+    assert_eq!(solver.deflation.aggregates(), 0);
+    assert_eq!(ij, id);
+    assert_eq!(xj, xd);
 }

@@ -377,6 +377,7 @@ impl Scene {
                 PreconditionerName::Jacobi => Preconditioner::Jacobi,
                 PreconditionerName::Ic0 => Preconditioner::Ic0,
                 PreconditionerName::Amg => Preconditioner::Amg,
+                PreconditionerName::Deflated => Preconditioner::Deflated,
                 PreconditionerName::None => Preconditioner::None,
             },
             tolerance: c.numerics.ppe.tolerance,

@@ -228,7 +228,8 @@ pub struct PpeSection {
     /// `cg` (preconditioned conjugate gradient) or `cholesky` (sparse direct, faer).
     #[serde(default = "default_method")]
     pub method: MethodName,
-    /// `jacobi`, `ic0`, `amg` (aggregation algebraic multigrid) or `none`.
+    /// `jacobi`, `ic0`, `amg` (aggregation algebraic multigrid), `deflated` (Jacobi
+    /// with subdomain deflation) or `none`.
     #[serde(default = "default_precond")]
     pub preconditioner: PreconditionerName,
     /// Relative residual `||b - Ax|| / ||b||`.
@@ -274,6 +275,7 @@ pub enum PreconditionerName {
     Jacobi,
     Ic0,
     Amg,
+    Deflated,
     None,
 }
 fn default_tol() -> f64 {
@@ -575,6 +577,7 @@ mod tests {
             ("jacobi", PreconditionerName::Jacobi),
             ("ic0", PreconditionerName::Ic0),
             ("amg", PreconditionerName::Amg),
+            ("deflated", PreconditionerName::Deflated),
             ("none", PreconditionerName::None),
         ] {
             let s: PpeSection = toml::from_str(&format!("preconditioner = \"{name}\"")).unwrap();
