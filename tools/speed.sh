@@ -27,6 +27,8 @@ bench() { # MPS-Basic's 2D dam break (cases/bench/), imps's physics and MPS-Basi
     run "MPS-Basic dam break l$l" 500 "$c"
     run "  c_s 1490.7, gamma 0.2" 500 "$c" --set numerics.sound_speed=1490.7 \
       --set numerics.ppe.source_relaxation=0.2
+    run "  c_s 1490.7, gamma 0.2, deflated" 500 "$c" --set numerics.sound_speed=1490.7 \
+      --set numerics.ppe.source_relaxation=0.2 --set numerics.ppe.preconditioner=deflated
   done
 }
 if [ "${ONLY:-}" = bench ]; then

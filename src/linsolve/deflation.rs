@@ -18,12 +18,15 @@
 //! aggregates' size rather than the region's; the iterate still converges to the
 //! solution of `A x = b`, and the residual the PCG tests is the true one.
 //!
-//! The aggregates are those of the AMG ([`super::Amg`], greedy, up to
-//! [`DeflationParams::agg_size`] rows each) applied [`DeflationParams::passes`] times
-//! (each pass on the Galerkin matrix of the one before), and more while there are more
-//! than [`DeflationParams::max_coarse`]: about 40 rows per aggregate in 2D. `A Z` is kept
-//! by rows (each row: the aggregates of its columns, 1-4 of them), so a direction costs
-//! about a tenth of an SpMV more. Everything runs in a fixed order, so the result does
+//! The aggregates are those of the AMG's greedy scheme ([`super::Amg`]), up to
+//! [`DeflationParams::agg_size`] (12) rows each with no strength threshold, in one pass
+//! ([`DeflationParams::passes`]), and more passes (each on the `E` of the one before) while
+//! there are more than [`DeflationParams::max_coarse`] (1,024) aggregates. On the paper's
+//! case that is about 205 aggregates for 2,150 rows. `(A Z)^T` is kept by rows (about 6
+//! entries per row of `A`), so a direction costs about a fifth of an SpMV more, and the
+//! setup (the aggregation, `(A Z)^T`, `E` and its envelope Cholesky factor) about ten.
+//! It pays when Jacobi needs more than about 35 iterations in 2D (docs/performance.md,
+//! "Subdomain deflation of the PPE"). Everything runs in a fixed order, so the result does
 //! not depend on the number of threads.
 
 use super::amg::{galerkin_cols, greedy, greedy_row, DenseCholesky, GalerkinWork, LevelMat, Rows};
@@ -59,15 +62,18 @@ impl Default for DeflationParams {
     }
 }
 
-/// Scratch of [`AggRows::coarsen_columns`].
+/// Scratch of [`AggRows::sum_rows`].
 #[derive(Clone, Debug, Default)]
-struct CoarsenWork {
+struct SumWork {
+    member_ptr: Vec<usize>,
+    members: Vec<u32>,
     marker: Vec<u32>,
     acc: Vec<f64>,
     list: Vec<u32>,
 }
 
-/// Compressed rows whose columns are aggregates (`A Z` by rows, or its transpose).
+/// Compressed rows: `(A Z)^T`, row `g` over the columns (rows of `A`) next to aggregate
+/// `g`.
 #[derive(Clone, Debug, Default)]
 struct AggRows {
     ptr: Vec<usize>,
@@ -84,81 +90,68 @@ impl AggRows {
         }
     }
 
-    fn row(&self, i: usize) -> (&[u32], &[f64]) {
-        let (s, e) = (self.ptr[i], self.ptr[i + 1]);
+    fn row(&self, g: usize) -> (&[u32], &[f64]) {
+        let (s, e) = (self.ptr[g], self.ptr[g + 1]);
         (&self.col[s..e], &self.val[s..e])
     }
 
-    /// `self = a Q` for the piecewise-constant `Q` of `map` (`m` columns): each row's
-    /// entries summed by `map` of their column, listed in the order of their first
-    /// appearance; columns mapped to [`NONE`] are dropped. Without branches per entry, as
-    /// in [`super::amg::galerkin`]: a dense accumulator of four lanes per column (entry `k`
-    /// to lane `k mod 4`), and `marker[g] == i` once column `g` is listed for row `i`.
-    fn coarsen_columns(&mut self, a: Rows<'_>, map: &[u32], m: usize, w: &mut CoarsenWork) {
-        let n = a.ptr.len() - 1;
+    /// `self = Q^T a` for the piecewise-constant `Q` of `map` (`m` aggregates of `a`'s
+    /// rows; rows mapped to [`NONE`] are left out): row `g` sums the rows of `g`'s
+    /// members (ascending), its columns listed in the order of their first appearance.
+    /// Since `A` is symmetric, `Z^T A = (A Z)^T`. Without branches per entry: a dense
+    /// accumulator over the columns, and `marker[c] == g` once column `c` is listed for
+    /// row `g`; a row's entries have distinct columns, so consecutive updates do not wait
+    /// on each other.
+    fn sum_rows(&mut self, a: Rows<'_>, ncols: usize, map: &[u32], m: usize, w: &mut SumWork) {
+        w.member_ptr.clear();
+        w.member_ptr.resize(m + 1, 0);
+        for &g in map.iter().filter(|&&g| g != NONE) {
+            w.member_ptr[g as usize + 1] += 1;
+        }
+        for g in 0..m {
+            w.member_ptr[g + 1] += w.member_ptr[g];
+        }
+        w.members.clear();
+        w.members.resize(w.member_ptr[m], 0);
+        let mut fill = w.member_ptr[..m].to_vec();
+        for (i, &g) in map.iter().enumerate().filter(|(_, &g)| g != NONE) {
+            w.members[fill[g as usize]] = i as u32;
+            fill[g as usize] += 1;
+        }
+        w.marker.clear();
+        w.marker.resize(ncols, NONE);
+        // all zeros between rows (each slot is reset when its sum is taken)
+        w.acc.clear();
+        w.acc.resize(ncols, 0.0);
         self.ptr.clear();
         self.ptr.push(0);
         self.col.clear();
         self.val.clear();
-        let dummy = m as u32;
-        w.marker.clear();
-        w.marker.resize(m + 1, NONE);
-        // all zeros between rows (each slot is reset when its sum is taken)
-        w.acc.clear();
-        w.acc.resize(4 * (m + 1), 0.0);
-        for i in 0..n {
-            let (s, e) = (a.ptr[i], a.ptr[i + 1]);
-            if w.list.len() < e - s {
-                w.list.resize(e - s, 0);
+        for g in 0..m {
+            let members = &w.members[w.member_ptr[g]..w.member_ptr[g + 1]];
+            let bound: usize = members
+                .iter()
+                .map(|&l| a.ptr[l as usize + 1] - a.ptr[l as usize])
+                .sum();
+            if w.list.len() < bound {
+                w.list.resize(bound, 0);
             }
-            let mut len = 0usize;
-            let i32 = i as u32;
-            for (k, (&c, &v)) in a.col[s..e].iter().zip(&a.val[s..e]).enumerate() {
-                let g = map[c as usize].min(dummy);
-                let new = w.marker[g as usize] != i32;
-                w.marker[g as usize] = i32;
-                w.list[len] = g;
-                len += new as usize;
-                w.acc[4 * g as usize + (k & 3)] += v;
-            }
-            for &g in &w.list[..len] {
-                let l = &mut w.acc[4 * g as usize..4 * g as usize + 4];
-                let v = (l[0] + l[1]) + (l[2] + l[3]);
-                l.fill(0.0);
-                if g != dummy {
-                    self.col.push(g);
-                    self.val.push(v);
+            let (mut len, g32) = (0usize, g as u32);
+            for &l in members {
+                let (s, e) = (a.ptr[l as usize], a.ptr[l as usize + 1]);
+                for (&c, &v) in a.col[s..e].iter().zip(&a.val[s..e]) {
+                    let new = w.marker[c as usize] != g32;
+                    w.marker[c as usize] = g32;
+                    w.list[len] = c;
+                    len += new as usize;
+                    w.acc[c as usize] += v;
                 }
             }
-            self.ptr.push(self.col.len());
-        }
-    }
-
-    /// `self = a^T` for `a` with `m` columns (counting sort: each row's entries in
-    /// ascending order of `a`'s rows).
-    fn transpose_of(&mut self, a: &AggRows, m: usize) {
-        self.ptr.clear();
-        self.ptr.resize(m + 1, 0);
-        for &g in &a.col {
-            self.ptr[g as usize + 1] += 1;
-        }
-        for g in 0..m {
-            self.ptr[g + 1] += self.ptr[g];
-        }
-        let nnz = a.col.len();
-        self.col.clear();
-        self.col.resize(nnz, 0);
-        self.val.clear();
-        self.val.resize(nnz, 0.0);
-        let mut fill = self.ptr[..m].to_vec();
-        for i in 0..a.ptr.len() - 1 {
-            let (cs, vs) = a.row(i);
-            for (&g, &v) in cs.iter().zip(vs) {
-                let at = &mut fill[g as usize];
-                self.col[*at] = i as u32;
-                self.val[*at] = v;
-                *at += 1;
+            for &c in &w.list[..len] {
+                self.col.push(c);
+                self.val.push(std::mem::take(&mut w.acc[c as usize]));
             }
+            self.ptr.push(self.col.len());
         }
     }
 }
@@ -171,17 +164,17 @@ pub struct Deflation {
     agg: Vec<u32>,
     /// Number of aggregates (0: no deflation).
     m: usize,
-    /// `A Z` by rows, and by columns.
-    az: AggRows,
+    /// `(A Z)^T` by rows.
     azt: AggRows,
     /// `E = Z^T A Z`, factored.
     coarse: DenseCholesky,
     /// The coarse matrix of the last pass (`E` at the end).
     level: LevelMat,
     pass_agg: Vec<u32>,
-    az_pass: AggRows,
+    identity: Vec<u32>,
+    azt_pass: AggRows,
     gw: GalerkinWork,
-    cw: CoarsenWork,
+    sw: SumWork,
     c: Vec<f64>,
     y: Vec<f64>,
 }
@@ -192,13 +185,15 @@ impl Deflation {
         self.m
     }
 
-    /// Builds `Z`, `E` and `A Z` for the matrix of rows `ptr`, `col`, `val` with inverse
-    /// diagonal `inv_diag` (as checked by `csr::check_rows`). `false` leaves deflation out
-    /// (the aggregation stalls, or `E` is singular): the PCG is then plain Jacobi.
+    /// Builds `Z`, `E` and `(A Z)^T` for the matrix of rows `ptr`, `col`, `val` with
+    /// inverse diagonal `inv_diag` (as checked by `csr::check_rows`). `false` leaves
+    /// deflation out (the aggregation stalls, or `E` is singular): the PCG is then plain
+    /// Jacobi.
     ///
-    /// Only the first pass reads `A`: it aggregates the rows and forms `A Z_1` by rows;
-    /// each further pass aggregates `Z_k^T A Z_k` (formed from `A Z_k`) and coarsens the
-    /// columns of `A Z_k`, so it costs a pass over `A Z_k` (about 4 entries per row).
+    /// Only the first pass reads `A`: it aggregates the rows and forms `(A Z_1)^T`; each
+    /// further pass aggregates `E_k = Z_k^T A Z_k` (formed from `(A Z_k)^T`) and sums the
+    /// rows of `(A Z_k)^T`, so it costs a pass over `(A Z_k)^T` (about 6 entries per row of
+    /// `A`).
     pub(super) fn setup(
         &mut self,
         ptr: &[usize],
@@ -230,15 +225,19 @@ impl Deflation {
         if m == 0 || m as f64 > 0.9 * n as f64 {
             return false;
         }
-        self.az
-            .coarsen_columns(Rows { ptr, col, val }, &self.agg, m, &mut self.cw);
+        self.azt
+            .sum_rows(Rows { ptr, col, val }, n, &self.agg, m, &mut self.sw);
         let mut pass = 1;
         loop {
-            // Z^T A Z from A Z
+            // E = (A Z)^T Z: each row of (A Z)^T its own aggregate, its columns by `agg`
+            if self.identity.len() < m {
+                self.identity.extend(self.identity.len() as u32..m as u32);
+            }
+            let agg = &self.agg;
             if !galerkin_cols(
-                self.az.rows(),
-                &self.agg,
-                |c| c,
+                self.azt.rows(),
+                &self.identity[..m],
+                |c| agg[c as usize],
                 m,
                 &mut self.gw,
                 &mut self.level,
@@ -252,9 +251,9 @@ impl Deflation {
             if mc == 0 || mc as f64 > 0.9 * m as f64 {
                 break;
             }
-            std::mem::swap(&mut self.az, &mut self.az_pass);
-            self.az
-                .coarsen_columns(self.az_pass.rows(), &self.pass_agg, mc, &mut self.cw);
+            std::mem::swap(&mut self.azt, &mut self.azt_pass);
+            self.azt
+                .sum_rows(self.azt_pass.rows(), n, &self.pass_agg, mc, &mut self.sw);
             for g in self.agg.iter_mut().filter(|g| **g != NONE) {
                 *g = self.pass_agg[*g as usize];
             }
@@ -264,7 +263,6 @@ impl Deflation {
         if m > p.max_coarse || !self.coarse.factor(&self.level) || self.coarse.pivot_fixes() > 0 {
             return false;
         }
-        self.azt.transpose_of(&self.az, m);
         self.c.clear();
         self.c.resize(m, 0.0);
         self.y.clear();
@@ -278,7 +276,7 @@ impl Deflation {
         if self.m == 0 {
             return;
         }
-        let Self { agg, c, y, az, .. } = self;
+        let Self { agg, c, y, azt, .. } = self;
         c.fill(0.0);
         for (&g, &ri) in agg.iter().zip(r.iter()) {
             if g != NONE {
@@ -291,9 +289,11 @@ impl Deflation {
                 *xi += y[g as usize];
             }
         }
-        for (i, ri) in r.iter_mut().enumerate() {
-            let (cs, vs) = az.row(i);
-            *ri -= row_dot(cs, vs, y);
+        for (g, &yg) in y.iter().enumerate() {
+            let (cs, vs) = azt.row(g);
+            for (&i, &v) in cs.iter().zip(vs) {
+                r[i as usize] -= v * yg;
+            }
         }
     }
 

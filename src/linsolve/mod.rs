@@ -6,7 +6,8 @@
 //! * [`Method::Cg`]: hand-written preconditioned conjugate gradient over the CSR arrays,
 //!   with [`Preconditioner::Jacobi`], [`Preconditioner::Ic0`] (incomplete Cholesky with
 //!   zero fill, see [`Ic0`]), [`Preconditioner::Amg`] (aggregation algebraic multigrid,
-//!   see [`Amg`]) or none. Above [`SolverParams::parallel_threshold`] unknowns
+//!   see [`Amg`]), [`Preconditioner::Deflated`] (Jacobi with subdomain deflation, see
+//!   [`Deflation`]) or none. Above [`SolverParams::parallel_threshold`] unknowns
 //!   the SpMV and vector kernels run on rayon; every reduction uses fixed chunks added in
 //!   order, so the result is bit-identical for any number of threads.
 //! * [`Method::Cholesky`]: faer's sparse `L L^T` (AMD ordering), the symbolic analysis
@@ -58,9 +59,11 @@ pub enum Preconditioner {
     /// pays off only when Jacobi needs many iterations; sequential).
     Amg,
     /// Jacobi with subdomain deflation (see [`Deflation`]): the smooth pressure modes
-    /// across the fluid are solved on aggregates of about 40 rows, so the iterations no
-    /// longer grow with the region's size; the setup costs about two SpMVs, a direction
-    /// a tenth of one more. Plain Jacobi where the aggregation stalls.
+    /// across the fluid are solved exactly on aggregates of about 10 rows, so the
+    /// iterations no longer grow with the region's size (paper case 57 -> 14, MPS-Basic's
+    /// physics 29-146 -> 15-17); the setup costs about ten SpMVs, a direction a fifth of
+    /// one more, so it pays above about 35 Jacobi iterations (2D). Plain Jacobi where the
+    /// aggregation stalls.
     Deflated,
     /// Plain CG.
     None,
