@@ -31,7 +31,7 @@
 
 use super::amg::{galerkin_cols, greedy, greedy_row, DenseCholesky, GalerkinWork, LevelMat, Rows};
 use super::amg::{NONE, UNSET};
-use super::csr::row_dot;
+use super::csr::{row_dot, CHUNK};
 
 /// Tuning of [`Deflation`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -62,15 +62,19 @@ impl Default for DeflationParams {
     }
 }
 
-/// Scratch of [`AggRows::sum_rows`].
+/// Scratch of one block of [`AggRows::sum_rows`].
 #[derive(Clone, Debug, Default)]
 struct SumWork {
-    member_ptr: Vec<usize>,
-    members: Vec<u32>,
     marker: Vec<u32>,
     acc: Vec<f64>,
     list: Vec<u32>,
+    /// The block's rows.
+    out: AggRows,
 }
+
+/// Aggregates per block of [`AggRows::sum_rows`] (the blocks' results do not depend on
+/// how they are shared among threads).
+const SUM_BLOCK: usize = 64;
 
 /// Compressed rows: `(A Z)^T`, row `g` over the columns (rows of `A`) next to aggregate
 /// `g`.
@@ -98,61 +102,118 @@ impl AggRows {
     /// `self = Q^T a` for the piecewise-constant `Q` of `map` (`m` aggregates of `a`'s
     /// rows; rows mapped to [`NONE`] are left out): row `g` sums the rows of `g`'s
     /// members (ascending), its columns listed in the order of their first appearance.
-    /// Since `A` is symmetric, `Z^T A = (A Z)^T`. Without branches per entry: a dense
-    /// accumulator over the columns, and `marker[c] == g` once column `c` is listed for
-    /// row `g`; a row's entries have distinct columns, so consecutive updates do not wait
-    /// on each other.
-    fn sum_rows(&mut self, a: Rows<'_>, ncols: usize, map: &[u32], m: usize, w: &mut SumWork) {
-        w.member_ptr.clear();
-        w.member_ptr.resize(m + 1, 0);
+    /// Since `A` is symmetric, `Z^T A = (A Z)^T`. When `parallel`, in blocks of
+    /// [`SUM_BLOCK`] rows on rayon (each row is computed alone: the same bits);
+    /// `members`, `member_ptr` and `blocks` are scratch.
+    #[allow(clippy::too_many_arguments)]
+    fn sum_rows(
+        &mut self,
+        a: Rows<'_>,
+        ncols: usize,
+        map: &[u32],
+        m: usize,
+        (member_ptr, members): (&mut Vec<usize>, &mut Vec<u32>),
+        blocks: &mut Vec<SumWork>,
+        parallel: bool,
+    ) {
+        member_ptr.clear();
+        member_ptr.resize(m + 1, 0);
         for &g in map.iter().filter(|&&g| g != NONE) {
-            w.member_ptr[g as usize + 1] += 1;
+            member_ptr[g as usize + 1] += 1;
         }
         for g in 0..m {
-            w.member_ptr[g + 1] += w.member_ptr[g];
+            member_ptr[g + 1] += member_ptr[g];
         }
-        w.members.clear();
-        w.members.resize(w.member_ptr[m], 0);
-        let mut fill = w.member_ptr[..m].to_vec();
+        members.clear();
+        members.resize(member_ptr[m], 0);
+        let mut fill = member_ptr[..m].to_vec();
         for (i, &g) in map.iter().enumerate().filter(|(_, &g)| g != NONE) {
-            w.members[fill[g as usize]] = i as u32;
+            members[fill[g as usize]] = i as u32;
             fill[g as usize] += 1;
         }
-        w.marker.clear();
-        w.marker.resize(ncols, NONE);
-        // all zeros between rows (each slot is reset when its sum is taken)
-        w.acc.clear();
-        w.acc.resize(ncols, 0.0);
+        let (member_ptr, members) = (&member_ptr[..], &members[..]);
+        if !parallel {
+            // one block, taken as it is
+            if blocks.is_empty() {
+                blocks.push(SumWork::default());
+            }
+            sum_block(a, ncols, member_ptr, members, 0..m, &mut blocks[0]);
+            std::mem::swap(self, &mut blocks[0].out);
+            return;
+        }
+        let nb = m.div_ceil(SUM_BLOCK);
+        if blocks.len() < nb {
+            blocks.resize_with(nb, SumWork::default);
+        }
+        let block = |b: usize, w: &mut SumWork| {
+            let rows = b * SUM_BLOCK..((b + 1) * SUM_BLOCK).min(m);
+            sum_block(a, ncols, member_ptr, members, rows, w);
+        };
+        use rayon::prelude::*;
+        blocks[..nb]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(b, w)| block(b, w));
         self.ptr.clear();
         self.ptr.push(0);
         self.col.clear();
         self.val.clear();
-        for g in 0..m {
-            let members = &w.members[w.member_ptr[g]..w.member_ptr[g + 1]];
-            let bound: usize = members
-                .iter()
-                .map(|&l| a.ptr[l as usize + 1] - a.ptr[l as usize])
-                .sum();
-            if w.list.len() < bound {
-                w.list.resize(bound, 0);
-            }
-            let (mut len, g32) = (0usize, g as u32);
-            for &l in members {
-                let (s, e) = (a.ptr[l as usize], a.ptr[l as usize + 1]);
-                for (&c, &v) in a.col[s..e].iter().zip(&a.val[s..e]) {
-                    let new = w.marker[c as usize] != g32;
-                    w.marker[c as usize] = g32;
-                    w.list[len] = c;
-                    len += new as usize;
-                    w.acc[c as usize] += v;
-                }
-            }
-            for &c in &w.list[..len] {
-                self.col.push(c);
-                self.val.push(std::mem::take(&mut w.acc[c as usize]));
-            }
-            self.ptr.push(self.col.len());
+        for w in &blocks[..nb] {
+            let base = self.col.len();
+            self.ptr.extend(w.out.ptr[1..].iter().map(|&e| base + e));
+            self.col.extend_from_slice(&w.out.col);
+            self.val.extend_from_slice(&w.out.val);
         }
+    }
+}
+
+/// Rows `rows` of [`AggRows::sum_rows`] into `w.out`. Without branches per entry: a dense
+/// accumulator over the columns, and `marker[c] == g` once column `c` is listed for row
+/// `g`; a row's entries have distinct columns, so consecutive updates do not wait on each
+/// other.
+fn sum_block(
+    a: Rows<'_>,
+    ncols: usize,
+    member_ptr: &[usize],
+    members: &[u32],
+    rows: std::ops::Range<usize>,
+    w: &mut SumWork,
+) {
+    w.marker.clear();
+    w.marker.resize(ncols, NONE);
+    // all zeros between rows (each slot is reset when its sum is taken)
+    w.acc.clear();
+    w.acc.resize(ncols, 0.0);
+    let out = &mut w.out;
+    out.ptr.clear();
+    out.ptr.push(0);
+    out.col.clear();
+    out.val.clear();
+    for g in rows {
+        let members = &members[member_ptr[g]..member_ptr[g + 1]];
+        let bound: usize = members
+            .iter()
+            .map(|&l| a.ptr[l as usize + 1] - a.ptr[l as usize])
+            .sum();
+        if w.list.len() < bound {
+            w.list.resize(bound, 0);
+        }
+        let (mut len, g32) = (0usize, g as u32);
+        for &l in members {
+            let (s, e) = (a.ptr[l as usize], a.ptr[l as usize + 1]);
+            for (&c, &v) in a.col[s..e].iter().zip(&a.val[s..e]) {
+                let new = w.marker[c as usize] != g32;
+                w.marker[c as usize] = g32;
+                w.list[len] = c;
+                len += new as usize;
+                w.acc[c as usize] += v;
+            }
+        }
+        for &c in &w.list[..len] {
+            out.col.push(c);
+            out.val.push(std::mem::take(&mut w.acc[c as usize]));
+        }
+        out.ptr.push(out.col.len());
     }
 }
 
@@ -174,7 +235,9 @@ pub struct Deflation {
     identity: Vec<u32>,
     azt_pass: AggRows,
     gw: GalerkinWork,
-    sw: SumWork,
+    member_ptr: Vec<usize>,
+    members: Vec<u32>,
+    blocks: Vec<SumWork>,
     c: Vec<f64>,
     y: Vec<f64>,
 }
@@ -188,7 +251,7 @@ impl Deflation {
     /// Builds `Z`, `E` and `(A Z)^T` for the matrix of rows `ptr`, `col`, `val` with
     /// inverse diagonal `inv_diag` (as checked by `csr::check_rows`). `false` leaves
     /// deflation out (the aggregation stalls, or `E` is singular): the PCG is then plain
-    /// Jacobi.
+    /// Jacobi. `parallel`: `(A Z)^T` on rayon (the same bits).
     ///
     /// Only the first pass reads `A`: it aggregates the rows and forms `(A Z_1)^T`; each
     /// further pass aggregates `E_k = Z_k^T A Z_k` (formed from `(A Z_k)^T`) and sums the
@@ -200,6 +263,7 @@ impl Deflation {
         col: &[u32],
         val: &[f64],
         inv_diag: &[f64],
+        parallel: bool,
     ) -> bool {
         self.m = 0;
         let n = inv_diag.len();
@@ -225,8 +289,15 @@ impl Deflation {
         if m == 0 || m as f64 > 0.9 * n as f64 {
             return false;
         }
-        self.azt
-            .sum_rows(Rows { ptr, col, val }, n, &self.agg, m, &mut self.sw);
+        self.azt.sum_rows(
+            Rows { ptr, col, val },
+            n,
+            &self.agg,
+            m,
+            (&mut self.member_ptr, &mut self.members),
+            &mut self.blocks,
+            parallel,
+        );
         let mut pass = 1;
         loop {
             // E = (A Z)^T Z: each row of (A Z)^T its own aggregate, its columns by `agg`
@@ -252,8 +323,15 @@ impl Deflation {
                 break;
             }
             std::mem::swap(&mut self.azt, &mut self.azt_pass);
-            self.azt
-                .sum_rows(self.azt_pass.rows(), n, &self.pass_agg, mc, &mut self.sw);
+            self.azt.sum_rows(
+                self.azt_pass.rows(),
+                n,
+                &self.pass_agg,
+                mc,
+                (&mut self.member_ptr, &mut self.members),
+                &mut self.blocks,
+                parallel,
+            );
             for g in self.agg.iter_mut().filter(|g| **g != NONE) {
                 *g = self.pass_agg[*g as usize];
             }
@@ -297,8 +375,24 @@ impl Deflation {
         }
     }
 
-    /// `p = z + beta p - Z E^{-1} (A Z)^T z`.
-    pub(super) fn direction(&mut self, beta: f64, p: &mut [f64], z: &[f64]) {
+    /// `p = z + beta p - Z E^{-1} (A Z)^T z`; on rayon when `parallel` (each entry is
+    /// computed alone, so the bits do not depend on it).
+    pub(super) fn direction(&mut self, beta: f64, p: &mut [f64], z: &[f64], parallel: bool) {
+        use rayon::prelude::*;
+        #[inline(always)]
+        fn update(beta: f64, p: &mut [f64], z: &[f64], agg: &[u32], y: &[f64]) {
+            for ((pi, &zi), &g) in p.iter_mut().zip(z).zip(agg) {
+                let mu = if g != NONE { y[g as usize] } else { 0.0 };
+                *pi = zi + beta * *pi - mu;
+            }
+        }
+        #[inline(always)]
+        fn restrict(azt: &AggRows, z: &[f64], g0: usize, c: &mut [f64]) {
+            for (k, cg) in c.iter_mut().enumerate() {
+                let (cs, vs) = azt.row(g0 + k);
+                *cg = row_dot(cs, vs, z);
+            }
+        }
         let Self {
             agg, c, y, azt, m, ..
         } = self;
@@ -308,14 +402,21 @@ impl Deflation {
             }
             return;
         }
-        for (g, cg) in c.iter_mut().enumerate() {
-            let (cs, vs) = azt.row(g);
-            *cg = row_dot(cs, vs, z);
+        if parallel {
+            c.par_chunks_mut(SUM_BLOCK)
+                .enumerate()
+                .for_each(|(b, cc)| restrict(azt, z, b * SUM_BLOCK, cc));
+        } else {
+            restrict(azt, z, 0, c);
         }
         self.coarse.solve(c, y);
-        for ((pi, &zi), &g) in p.iter_mut().zip(z).zip(agg.iter()) {
-            let mu = if g != NONE { y[g as usize] } else { 0.0 };
-            *pi = zi + beta * *pi - mu;
+        if parallel {
+            p.par_chunks_mut(CHUNK)
+                .zip(z.par_chunks(CHUNK))
+                .zip(agg.par_chunks(CHUNK))
+                .for_each(|((pc, zc), ac)| update(beta, pc, zc, ac, y));
+        } else {
+            update(beta, p, z, agg, y);
         }
     }
 }

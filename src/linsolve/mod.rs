@@ -302,7 +302,9 @@ impl PpeSolver {
         let deflate = pre == Preconditioner::Deflated && {
             let (ptr, col, val) = view.parts();
             match C::as_u32(col) {
-                Some(col) => self.deflation.setup(ptr, col, val, &self.inv_diag),
+                Some(col) => self
+                    .deflation
+                    .setup(ptr, col, val, &self.inv_diag, parallel),
                 None => false,
             }
         };
@@ -359,7 +361,7 @@ impl PpeSolver {
             let mut rz = precondition(r, z);
             p.copy_from_slice(z);
             if deflate {
-                deflation.direction(0.0, p, z);
+                deflation.direction(0.0, p, z, parallel);
             }
             loop {
                 let pq = spmv_dot(view, p, q, parallel);
@@ -402,7 +404,7 @@ impl PpeSolver {
                 let beta = rz_new / rz;
                 rz = rz_new;
                 if deflate {
-                    deflation.direction(beta, p, z);
+                    deflation.direction(beta, p, z, parallel);
                 } else {
                     let zsrc: &[f64] = if pre == Preconditioner::None { r } else { z };
                     update_p(beta, p, zsrc, parallel);
