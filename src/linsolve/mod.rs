@@ -22,9 +22,11 @@
 //! pattern changes) and is meant as a reference / fallback for small or very
 //! ill-conditioned systems.
 //!
-//! Default: CG + Jacobi, tolerance 1e-8 (relative), 2000 iterations.
+//! Default: CG + Jacobi, tolerance 1e-8 (relative), 2000 iterations (a case file's default
+//! is [`Preconditioner::Auto`]).
 
 mod amg;
+mod auto;
 mod csr;
 mod deflation;
 mod faer_backend;
@@ -33,6 +35,7 @@ mod ic0;
 pub mod testgen;
 
 pub use amg::{Amg, AmgParams};
+pub use auto::{AutoChoice, PROBE_EVERY, SWITCH_AT};
 pub use csr::CsrMatrix;
 pub use deflation::{Deflation, DeflationParams};
 pub use faer_backend::{faer_cg, FaerCgResult};
@@ -65,6 +68,9 @@ pub enum Preconditioner {
     /// one more, so it pays above about 35 Jacobi iterations (2D). Plain Jacobi where the
     /// aggregation stalls.
     Deflated,
+    /// `Jacobi` or `Deflated`, chosen from the last Jacobi solve's iterations (see
+    /// [`AutoChoice`]; the choice is [`PpeSolver::auto_choice`]).
+    Auto,
     /// Plain CG.
     None,
 }
@@ -163,6 +169,7 @@ pub struct PpeSolver {
     ic0: Ic0,
     amg: Amg,
     deflation: Deflation,
+    auto: AutoChoice,
     cholesky: faer_backend::CholeskyCache,
 }
 
@@ -176,6 +183,16 @@ impl PpeSolver {
         &self.amg
     }
 
+    /// The state of [`Preconditioner::Auto`]'s choice (saved with a simulation's state).
+    pub fn auto_choice(&self) -> AutoChoice {
+        self.auto
+    }
+
+    /// Sets the state of [`Preconditioner::Auto`]'s choice (a restored simulation's).
+    pub fn set_auto_choice(&mut self, choice: AutoChoice) {
+        self.auto = choice;
+    }
+
     /// The AMG preconditioner, e.g. to change its [`AmgParams`].
     pub fn amg_mut(&mut self) -> &mut Amg {
         &mut self.amg
@@ -183,6 +200,38 @@ impl PpeSolver {
 
     /// Solves `A x = b`; `x` is the warm start on input and the solution on output.
     pub fn solve(
+        &mut self,
+        a: &CsrMatrix,
+        b: &[f64],
+        x: &mut [f64],
+        params: &SolverParams,
+    ) -> Result<SolveInfo, SolveError> {
+        if params.method != Method::Cg || params.preconditioner != Preconditioner::Auto {
+            return self.solve_with(a, b, x, params);
+        }
+        let used = self.auto.pick();
+        let res = self.solve_with(
+            a,
+            b,
+            x,
+            &SolverParams {
+                preconditioner: used,
+                ..*params
+            },
+        );
+        let iterations = match &res {
+            Ok(info) => Some(info.iterations),
+            Err(SolveError::NotConverged { iterations, .. }) => Some(*iterations),
+            Err(_) => None,
+        };
+        if let Some(it) = iterations {
+            self.auto.record(used, it);
+        }
+        res
+    }
+
+    /// [`PpeSolver::solve`] with the preconditioner as given.
+    fn solve_with(
         &mut self,
         a: &CsrMatrix,
         b: &[f64],
@@ -323,7 +372,7 @@ impl PpeSolver {
         // z = M^{-1} r, returns r . z
         let mut precondition = |r: &[f64], z: &mut [f64]| -> f64 {
             match pre {
-                Preconditioner::Jacobi | Preconditioner::Deflated => {
+                Preconditioner::Jacobi | Preconditioner::Deflated | Preconditioner::Auto => {
                     for ((zi, &ri), &di) in z.iter_mut().zip(r).zip(inv_diag.iter()) {
                         *zi = ri * di;
                     }
@@ -399,7 +448,10 @@ impl PpeSolver {
                 let rz_new = match pre {
                     Preconditioner::Jacobi | Preconditioner::Deflated => rz_jac,
                     Preconditioner::None => rr,
-                    Preconditioner::Ic0 | Preconditioner::Amg => precondition(r, z),
+                    // (`Auto` is resolved in `solve`; here it would be Jacobi, unfused)
+                    Preconditioner::Ic0 | Preconditioner::Amg | Preconditioner::Auto => {
+                        precondition(r, z)
+                    }
                 };
                 let beta = rz_new / rz;
                 rz = rz_new;

@@ -795,3 +795,43 @@ fn deflation_left_out_is_plain_jacobi() {
     assert_eq!(ij, id);
     assert_eq!(xj, xd);
 }
+
+#[test]
+fn auto_switches_to_deflation_and_probes() {
+    // A lattice on which Jacobi needs more than SWITCH_AT iterations and deflation fewer.
+    let s = mps_lattice_n(2, 20_000, 1e-4, 33);
+    let params = cg(Preconditioner::Auto, 1e-8);
+    let mut solver = PpeSolver::new();
+    let mut its = Vec::new();
+    for _ in 0..(PROBE_EVERY as usize + 3) {
+        let mut x = vec![0.0; s.a.n];
+        its.push(
+            solver
+                .solve(&s.a, &s.b, &mut x, &params)
+                .unwrap()
+                .iterations,
+        );
+        assert!(rel_residual(&s.a, &s.b, &x) <= 1.0001e-8);
+    }
+    let (jacobi, deflated) = (its[0], its[1]);
+    assert!(jacobi > SWITCH_AT && deflated < jacobi / 2, "{its:?}");
+    // deflated from the second solve on, a Jacobi probe after PROBE_EVERY of them
+    let probe = 1 + PROBE_EVERY as usize;
+    assert!(its[1..probe].iter().all(|&i| i == deflated), "{its:?}");
+    assert_eq!(its[probe], jacobi, "{its:?}");
+    assert_eq!(its[probe + 1], deflated, "{its:?}");
+    // an easy system (diagonal rows dominate): Jacobi after the next Jacobi solve
+    let mut easy = CsrMatrix::new(3);
+    for i in 0..3 {
+        easy.push_row([(i, 2.0)].into_iter());
+    }
+    let choice = AutoChoice {
+        deflate: true,
+        since_probe: PROBE_EVERY,
+    };
+    solver.set_auto_choice(choice);
+    let mut x = vec![0.0; 3];
+    solver.solve(&easy, &[1.0; 3], &mut x, &params).unwrap();
+    assert_eq!(solver.auto_choice(), AutoChoice::default());
+    assert_eq!(solver.auto_choice().pick(), Preconditioner::Jacobi);
+}

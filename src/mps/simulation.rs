@@ -1342,6 +1342,7 @@ impl<const D: usize> Simulation<D, crate::geometry::Wall<D>> {
                 (params, *tol)
             }),
             refresh: Default::default(),
+            ppe_auto: self.solver.auto_choice(),
         }
     }
 
@@ -1396,6 +1397,7 @@ impl<const D: usize> Simulation<D, crate::geometry::Wall<D>> {
         };
         let mut sim = Self::with_workspace(settings, wall, state.correction, state.particles);
         sim.correction_from = from;
+        sim.solver.set_auto_choice(state.ppe_auto);
         sim.wall_samples = state.wall_samples;
         sim.step = state.step;
         sim.time = state.time;

@@ -16,6 +16,7 @@ use crate::boundary::corrected::GridParts;
 use crate::boundary::dummy::DummyParticles;
 use crate::boundary::{CorrectionGrid, FlatWallValues};
 use crate::geometry::{Vector, MAX_SURFACES};
+use crate::linsolve::AutoChoice;
 use crate::wall_driver::{PendingRefresh, RefreshState};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -40,6 +41,8 @@ pub struct SimState<const D: usize> {
     /// The wall driver's refresh of `C_m` off the stepping thread: the last exact grid
     /// and the refresh under way (filled by the runner; see `src/wall_driver/refresh.rs`).
     pub refresh: RefreshState<D>,
+    /// The PPE's [`crate::linsolve::Preconditioner::Auto`] choice.
+    pub ppe_auto: AutoChoice,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -51,7 +54,7 @@ pub enum StateError {
 }
 
 /// Format version of [`SimState::to_bytes`].
-const FORMAT: u32 = 4;
+const FORMAT: u32 = 5;
 
 /// The serialised form: every vector flattened.
 #[derive(Serialize, Deserialize)]
@@ -80,6 +83,8 @@ struct Flat {
     /// parameters they were placed for.
     dummies: Option<(Vec<f64>, Vec<f64>)>,
     dummy_params: Vec<(String, f64)>,
+    /// [`AutoChoice`]: deflate, deflated solves since the last Jacobi one.
+    ppe_auto: (bool, u32),
 }
 
 /// A [`PendingRefresh`] flattened.
@@ -172,6 +177,7 @@ impl<const D: usize> SimState<D> {
                 .as_ref()
                 .map(|d| (flatten(&d.surface), flatten(&d.volume))),
             dummy_params: self.refresh.dummy_params.clone(),
+            ppe_auto: (self.ppe_auto.deflate, self.ppe_auto.since_probe),
             refresh_job: self.refresh.job.as_ref().map(|j| FlatRefresh {
                 params: j.params.clone(),
                 started: j.started,
@@ -261,6 +267,10 @@ impl<const D: usize> SimState<D> {
                     None => None,
                 },
                 dummy_params: f.dummy_params,
+            },
+            ppe_auto: AutoChoice {
+                deflate: f.ppe_auto.0,
+                since_probe: f.ppe_auto.1,
             },
         })
     }

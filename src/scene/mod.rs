@@ -378,6 +378,7 @@ impl Scene {
                 PreconditionerName::Ic0 => Preconditioner::Ic0,
                 PreconditionerName::Amg => Preconditioner::Amg,
                 PreconditionerName::Deflated => Preconditioner::Deflated,
+                PreconditionerName::Auto => Preconditioner::Auto,
                 PreconditionerName::None => Preconditioner::None,
             },
             tolerance: c.numerics.ppe.tolerance,

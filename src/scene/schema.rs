@@ -229,7 +229,8 @@ pub struct PpeSection {
     #[serde(default = "default_method")]
     pub method: MethodName,
     /// `jacobi`, `ic0`, `amg` (aggregation algebraic multigrid), `deflated` (Jacobi
-    /// with subdomain deflation) or `none`.
+    /// with subdomain deflation), `auto` (default: `jacobi`, or `deflated` after a Jacobi
+    /// solve of more than 35 iterations) or `none`.
     #[serde(default = "default_precond")]
     pub preconditioner: PreconditionerName,
     /// Relative residual `||b - Ax|| / ||b||`.
@@ -259,7 +260,7 @@ fn default_method() -> MethodName {
     MethodName::Cg
 }
 fn default_precond() -> PreconditionerName {
-    PreconditionerName::Jacobi
+    PreconditionerName::Auto
 }
 
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
@@ -276,6 +277,7 @@ pub enum PreconditionerName {
     Ic0,
     Amg,
     Deflated,
+    Auto,
     None,
 }
 fn default_tol() -> f64 {
@@ -578,6 +580,7 @@ mod tests {
             ("ic0", PreconditionerName::Ic0),
             ("amg", PreconditionerName::Amg),
             ("deflated", PreconditionerName::Deflated),
+            ("auto", PreconditionerName::Auto),
             ("none", PreconditionerName::None),
         ] {
             let s: PpeSection = toml::from_str(&format!("preconditioner = \"{name}\"")).unwrap();
