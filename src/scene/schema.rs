@@ -587,9 +587,10 @@ mod tests {
             assert_eq!(s.preconditioner, want);
         }
         assert!(toml::from_str::<PpeSection>("preconditioner = \"multigrid\"").is_err());
+        // the default: Jacobi, deflated when Jacobi needs many iterations
         assert_eq!(
             PpeSection::default().preconditioner,
-            PreconditionerName::Jacobi
+            PreconditionerName::Auto
         );
     }
 }
