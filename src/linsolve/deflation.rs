@@ -72,8 +72,9 @@ struct SumWork {
     out: AggRows,
 }
 
-/// Aggregates per block of [`AggRows::sum_rows`] (the blocks' results do not depend on
-/// how they are shared among threads).
+/// Fewest aggregates per block of [`AggRows::sum_rows`] (the rows do not depend on how
+/// they are shared among blocks and threads), and the rows per piece of the direction's
+/// restriction.
 const SUM_BLOCK: usize = 64;
 
 /// Compressed rows: `(A Z)^T`, row `g` over the columns (rows of `A`) next to aggregate
@@ -102,7 +103,7 @@ impl AggRows {
     /// `self = Q^T a` for the piecewise-constant `Q` of `map` (`m` aggregates of `a`'s
     /// rows; rows mapped to [`NONE`] are left out): row `g` sums the rows of `g`'s
     /// members (ascending), its columns listed in the order of their first appearance.
-    /// Since `A` is symmetric, `Z^T A = (A Z)^T`. When `parallel`, in blocks of
+    /// Since `A` is symmetric, `Z^T A = (A Z)^T`. When `parallel`, in blocks of at least
     /// [`SUM_BLOCK`] rows on rayon (each row is computed alone: the same bits);
     /// `members`, `member_ptr` and `blocks` are scratch.
     #[allow(clippy::too_many_arguments)]
@@ -141,12 +142,18 @@ impl AggRows {
             std::mem::swap(self, &mut blocks[0].out);
             return;
         }
-        let nb = m.div_ceil(SUM_BLOCK);
+        // At most four blocks per thread: each holds accumulators over all `ncols`
+        // columns (12 bytes each), so their number must not grow with `m`.
+        let nb = m
+            .div_ceil(SUM_BLOCK)
+            .min(4 * rayon::current_num_threads())
+            .max(1);
+        let per = m.div_ceil(nb);
         if blocks.len() < nb {
             blocks.resize_with(nb, SumWork::default);
         }
         let block = |b: usize, w: &mut SumWork| {
-            let rows = b * SUM_BLOCK..((b + 1) * SUM_BLOCK).min(m);
+            let rows = (b * per).min(m)..((b + 1) * per).min(m);
             sum_block(a, ncols, member_ptr, members, rows, w);
         };
         use rayon::prelude::*;
