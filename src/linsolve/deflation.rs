@@ -24,7 +24,7 @@
 //! there are more than [`DeflationParams::max_coarse`] (1,024) aggregates. On the paper's
 //! case that is about 205 aggregates for 2,150 rows. `(A Z)^T` is kept by rows (about 6
 //! entries per row of `A`), so a direction costs about a fifth of an SpMV more, and the
-//! setup (the aggregation, `(A Z)^T`, `E` and its envelope Cholesky factor) about ten.
+//! setup (the aggregation, `(A Z)^T`, `E` and its envelope Cholesky factor) about twelve.
 //! It pays when Jacobi needs more than about 35 iterations in 2D (docs/performance.md,
 //! "Subdomain deflation of the PPE"). Everything runs in a fixed order, so the result does
 //! not depend on the number of threads.
