@@ -64,7 +64,7 @@ pub enum Preconditioner {
     /// Jacobi with subdomain deflation (see [`Deflation`]): the smooth pressure modes
     /// across the fluid are solved exactly on aggregates of about 10 rows, so the
     /// iterations no longer grow with the region's size (paper case 57 -> 14, MPS-Basic's
-    /// physics 29-146 -> 15-17); the setup costs about ten SpMVs, a direction a fifth of
+    /// physics 29-146 -> 15-17); the setup costs about twelve SpMVs, a direction a third of
     /// one more, so it pays above about 35 Jacobi iterations (2D). Plain Jacobi where the
     /// aggregation stalls.
     Deflated,
