@@ -41,7 +41,7 @@ use super::csr::{dot_seq, row_dot, CsrMatrix};
 /// Not in any aggregate (excluded from the coarse grid).
 pub(super) const NONE: u32 = u32::MAX;
 /// Not yet aggregated (during the matching).
-pub(super) const UNSET: u32 = u32::MAX - 1;
+const UNSET: u32 = u32::MAX - 1;
 
 /// Tuning of [`Amg`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -354,16 +354,29 @@ fn pair(m: &LevelMat, theta: f64, dd: f64, agg: &mut Vec<u32>) -> usize {
 /// strongest not yet aggregated neighbours with `-a_ij >= theta max_k (-a_ik)` (the first
 /// in row order on ties). Returns the number of aggregates.
 pub(super) fn greedy(m: &LevelMat, theta: f64, dd: f64, size: usize, agg: &mut Vec<u32>) -> usize {
+    greedy_rows(m.rows(), |i| m.diag(i), theta, dd, size, agg)
+}
+
+/// [`greedy`] over borrowed rows `a` whose row `i` has the diagonal entry `diag(i)`.
+pub(super) fn greedy_rows(
+    a: Rows<'_>,
+    diag: impl Fn(usize) -> f64,
+    theta: f64,
+    dd: f64,
+    size: usize,
+    agg: &mut Vec<u32>,
+) -> usize {
+    let n = a.ptr.len() - 1;
     agg.clear();
-    agg.resize(m.n, UNSET);
+    agg.resize(n, UNSET);
     let mut nc = 0u32;
-    for i in 0..m.n {
-        let (s, e) = (m.ptr[i], m.ptr[i + 1]);
+    for i in 0..n {
+        let (s, e) = (a.ptr[i], a.ptr[i + 1]);
         greedy_row(
             i,
-            &m.col[s..e],
-            &m.val[s..e],
-            m.diag(i),
+            &a.col[s..e],
+            &a.val[s..e],
+            diag(i),
             theta,
             dd,
             size,
@@ -372,6 +385,26 @@ pub(super) fn greedy(m: &LevelMat, theta: f64, dd: f64, size: usize, agg: &mut V
         );
     }
     nc as usize
+}
+
+/// The members of each of the `nc` aggregates of `agg`, ascending (a counting sort):
+/// aggregate `g`'s are `members[ptr[g]..ptr[g + 1]]`; rows in [`NONE`] are in none.
+pub(super) fn members_of(agg: &[u32], nc: usize, ptr: &mut Vec<usize>, members: &mut Vec<u32>) {
+    ptr.clear();
+    ptr.resize(nc + 1, 0);
+    for &g in agg.iter().filter(|&&g| g != NONE) {
+        ptr[g as usize + 1] += 1;
+    }
+    for k in 0..nc {
+        ptr[k + 1] += ptr[k];
+    }
+    members.clear();
+    members.resize(ptr[nc], 0);
+    let mut fill = ptr[..nc].to_vec();
+    for (i, &g) in agg.iter().enumerate().filter(|(_, &g)| g != NONE) {
+        members[fill[g as usize]] = i as u32;
+        fill[g as usize] += 1;
+    }
 }
 
 /// `sum_j |a_ij|` over the off-diagonal entries of row `i` (columns `cs`, values `vs`).
@@ -387,7 +420,7 @@ fn off_diagonal_sum(i: usize, cs: &[u32], vs: &[f64]) -> f64 {
 /// The diagonal is never a candidate: it is positive, so `-a_ii` is below the threshold.
 #[inline]
 #[allow(clippy::too_many_arguments)]
-pub(super) fn greedy_row(
+fn greedy_row(
     i: usize,
     cs: &[u32],
     vs: &[f64],
@@ -488,32 +521,12 @@ pub(super) fn galerkin_cols(
     w: &mut GalerkinWork,
     out: &mut LevelMat,
 ) -> bool {
-    // members of each aggregate, ascending (counting sort)
-    w.member_ptr.clear();
-    w.member_ptr.resize(nc + 1, 0);
-    for &g in agg {
-        if g != NONE {
-            w.member_ptr[g as usize + 1] += 1;
-        }
-    }
-    for k in 0..nc {
-        w.member_ptr[k + 1] += w.member_ptr[k];
-    }
-    w.members.clear();
-    w.members.resize(w.member_ptr[nc], 0);
-    w.marker.clear();
-    w.marker.resize(nc + 1, 0); // fill position
-    for (i, &g) in agg.iter().enumerate() {
-        if g != NONE {
-            let p = &mut w.marker[g as usize];
-            w.members[w.member_ptr[g as usize] + *p as usize] = i as u32;
-            *p += 1;
-        }
-    }
+    members_of(agg, nc, &mut w.member_ptr, &mut w.members);
     // Dense accumulator over the coarse columns (slot `nc` collects the excluded ones);
     // `marker[c] == ci` once column `c` is listed for coarse row `ci`. No branches per
     // entry; each coarse entry is summed in the order of the fine entries.
-    w.marker.fill(NONE);
+    w.marker.clear();
+    w.marker.resize(nc + 1, NONE);
     // all zeros between uses (each slot is reset when its entry is taken), so only new
     // slots are initialised
     if w.acc.len() < 4 * (nc + 1) {

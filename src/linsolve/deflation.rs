@@ -29,8 +29,8 @@
 //! "Subdomain deflation of the PPE"). Everything runs in a fixed order, so the result does
 //! not depend on the number of threads.
 
-use super::amg::{galerkin_cols, greedy, greedy_row, DenseCholesky, GalerkinWork, LevelMat, Rows};
-use super::amg::{NONE, UNSET};
+use super::amg::{galerkin_cols, greedy, greedy_rows, members_of, NONE};
+use super::amg::{DenseCholesky, GalerkinWork, LevelMat, Rows};
 use super::csr::{row_dot, CHUNK};
 
 /// Tuning of [`Deflation`].
@@ -117,21 +117,7 @@ impl AggRows {
         blocks: &mut Vec<SumWork>,
         parallel: bool,
     ) {
-        member_ptr.clear();
-        member_ptr.resize(m + 1, 0);
-        for &g in map.iter().filter(|&&g| g != NONE) {
-            member_ptr[g as usize + 1] += 1;
-        }
-        for g in 0..m {
-            member_ptr[g + 1] += member_ptr[g];
-        }
-        members.clear();
-        members.resize(member_ptr[m], 0);
-        let mut fill = member_ptr[..m].to_vec();
-        for (i, &g) in map.iter().enumerate().filter(|(_, &g)| g != NONE) {
-            members[fill[g as usize]] = i as u32;
-            fill[g as usize] += 1;
-        }
+        members_of(map, m, member_ptr, members);
         let (member_ptr, members) = (&member_ptr[..], &members[..]);
         if !parallel {
             // one block, taken as it is
@@ -275,24 +261,14 @@ impl Deflation {
         self.m = 0;
         let n = inv_diag.len();
         let p = self.params;
-        self.agg.clear();
-        self.agg.resize(n, UNSET);
-        let mut nc = 0u32;
-        for (i, &di) in inv_diag.iter().enumerate() {
-            let (s, e) = (ptr[i], ptr[i + 1]);
-            greedy_row(
-                i,
-                &col[s..e],
-                &val[s..e],
-                1.0 / di,
-                p.theta,
-                p.dd,
-                p.agg_size,
-                &mut self.agg,
-                &mut nc,
-            );
-        }
-        let mut m = nc as usize;
+        let mut m = greedy_rows(
+            Rows { ptr, col, val },
+            |i| 1.0 / inv_diag[i],
+            p.theta,
+            p.dd,
+            p.agg_size,
+            &mut self.agg,
+        );
         if m == 0 || m as f64 > 0.9 * n as f64 {
             return false;
         }
