@@ -1,4 +1,5 @@
-//! Benchmarks of one MPS step and of the corrected model's `C_m` precomputation, 2D and 3D.
+//! Benchmarks of one MPS step, of the corrected model's `C_m` precomputation and of one
+//! wall evaluation, 2D and 3D.
 //!
 //! `cargo bench --bench step` (criterion medians). Each step benchmark reports the time per
 //! step; divide by the particle count printed at start for microseconds per
@@ -7,6 +8,8 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use imps::boundary::{precompute, FlatWallTable};
 use imps::geometry::{ImplicitField, Vector};
+use imps::mps::wall_terms::wall_distance;
+use imps::mps::DistanceEstimate;
 use imps::run::build_simulation;
 use imps::scene::plan::{correction_region, precompute_settings};
 use imps::scene::Scene;
@@ -82,5 +85,51 @@ fn bench_one<const D: usize>(
     });
 }
 
-criterion_group!(benches, bench_steps, bench_precompute);
+/// One evaluation of the wall (`f` and `grad f`) and one projected wall distance at points
+/// just inside it (the compiled expression tape of `src/geometry/tape.rs`;
+/// `docs/performance.md`, "Wall expressions as straight-line code"). Reports the time per
+/// 1,000 points.
+fn bench_wall(c: &mut Criterion) {
+    let mut group = c.benchmark_group("wall");
+    wall_one::<2>(&mut group, "cases/hydrostatic_circle.toml", 0.39);
+    wall_one::<3>(&mut group, "cases/hydrostatic_sphere.toml", 0.19);
+    group.finish();
+}
+
+fn wall_one<const D: usize>(
+    group: &mut criterion::BenchmarkGroup<criterion::measurement::WallTime>,
+    case: &str,
+    radius: f64,
+) {
+    let sc = scene(case, "corrected");
+    let wall = sc.build::<D>().unwrap().wall;
+    // Points on a sphere of `radius` by a golden-angle spiral (a circle in 2D).
+    let points: Vec<Vector<D>> = (0..1000)
+        .map(|i| {
+            let t = i as f64 * 2.399_963;
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / 1000.0;
+            let mut p = Vector::<D>::zeros();
+            let r = if D == 3 { (1.0 - z * z).sqrt() } else { 1.0 };
+            p[0] = radius * r * t.cos();
+            p[1] = radius * r * t.sin();
+            if D == 3 {
+                p[2] = radius * z;
+            }
+            p
+        })
+        .collect();
+    group.bench_function(format!("eval_{}_{D}d_1000", sc.name), |b| {
+        b.iter(|| points.iter().map(|p| wall.eval(p).0).sum::<f64>())
+    });
+    group.bench_function(format!("projected_distance_{}_{D}d_1000", sc.name), |b| {
+        b.iter(|| {
+            points
+                .iter()
+                .map(|p| wall_distance(&wall, p, DistanceEstimate::Projected, 1e-8).0)
+                .sum::<f64>()
+        })
+    });
+}
+
+criterion_group!(benches, bench_steps, bench_precompute, bench_wall);
 criterion_main!(benches);
