@@ -6,6 +6,7 @@
 
 use exmex::prelude::*;
 use exmex::FlatEx;
+use std::sync::Arc;
 
 use super::params::Params;
 use super::tape::Tape;
@@ -23,7 +24,7 @@ enum Slot {
 enum Partial {
     /// The expression does not mention this coordinate.
     Zero,
-    Symbolic(Box<FlatEx<f64>>),
+    Symbolic(Arc<FlatEx<f64>>),
     Numeric,
 }
 
@@ -32,7 +33,10 @@ enum Partial {
 #[derive(Clone, Debug)]
 pub struct Expr<const D: usize> {
     text: String,
-    f: Box<FlatEx<f64>>, // boxed: a `FlatEx` is ~20 kB of inline small-vectors
+    /// Shared: a `FlatEx` is ~20 kB of inline small-vectors and never changes after the
+    /// parse, and a wall is cloned at every parameter change (`WallDriver::limit` and
+    /// `set_params`), which copied it and its partials.
+    f: Arc<FlatEx<f64>>,
     slots: Vec<Slot>,
     partials: Vec<Partial>,
     /// The expression compiled to a tape (value and gradient in one pass), when it reads
@@ -85,7 +89,7 @@ impl<const D: usize> Expr<D> {
             .map(|k| match slots.iter().position(|s| *s == Slot::Coord(k)) {
                 None => Partial::Zero,
                 Some(var) => match f.clone().partial(var) {
-                    Ok(df) => Partial::Symbolic(Box::new(df)),
+                    Ok(df) => Partial::Symbolic(Arc::new(df)),
                     Err(_) => Partial::Numeric,
                 },
             })
@@ -101,7 +105,7 @@ impl<const D: usize> Expr<D> {
         });
         let mut e = Self {
             text: text.to_string(),
-            f: Box::new(f),
+            f: Arc::new(f),
             slots,
             partials,
             tape: None,
