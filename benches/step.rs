@@ -87,8 +87,8 @@ fn bench_one<const D: usize>(
 
 /// One evaluation of the wall (`f` and `grad f`) and one projected wall distance at points
 /// just inside it (the compiled expression tape of `src/geometry/tape.rs`;
-/// `docs/performance.md`, "Wall expressions as straight-line code"). Reports the time per
-/// 1,000 points.
+/// `docs/performance.md`, "Wall expressions as straight-line code: tried, not kept").
+/// Reports the time per 1,000 points.
 fn bench_wall(c: &mut Criterion) {
     let mut group = c.benchmark_group("wall");
     wall_one::<2>(&mut group, "cases/hydrostatic_circle.toml", 0.39);
