@@ -47,6 +47,7 @@ const KEYS: &[&str] = &[
     "wall.correction.grid_spacing",
     "wall.correction.arrangement",
     "wall.correction.surface_iterations",
+    "wall.correction.refresh_momentum",
     "fluid.regions",
     "fluid.lattice_offset",
     "physics.gravity",

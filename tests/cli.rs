@@ -215,6 +215,12 @@ fn malformed_case_files_get_clear_errors() {
         "model = \"curved\"",
         "curved",
     );
+    expect_error(
+        "refresh_momentum_one",
+        "[wall.correction]\n",
+        "[wall.correction]\nrefresh_momentum = 1.0\n",
+        "wall.correction.refresh_momentum",
+    );
 }
 
 #[test]

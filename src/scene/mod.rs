@@ -255,6 +255,15 @@ impl Scene {
         if let Some(cfl) = c.numerics.cfl {
             fraction("numerics.cfl", cfl)?;
         }
+        if !(0.0..1.0).contains(&corr.refresh_momentum) {
+            return Err(self.error_at(
+                "wall.correction.refresh_momentum",
+                format!(
+                    "must be at least 0 and below 1, got {}",
+                    corr.refresh_momentum
+                ),
+            ));
+        }
         if !(corr.recompute_tolerance.is_finite() && corr.recompute_tolerance > 0.0) {
             return Err(self.error_at(
                 "wall.correction.recompute_tolerance",
@@ -446,7 +455,10 @@ impl Scene {
                 mode: c.wall.correction.refresh.unwrap_or_default(),
                 lag: c.wall.correction.refresh_lag,
                 follow: (c.wall.correction.refresh_dummies == schema::RefreshDummies::Follow)
-                    .then_some(c.wall.correction.refresh_iterations),
+                    .then_some(crate::wall_driver::Follow {
+                        iterations: c.wall.correction.refresh_iterations,
+                        momentum: c.wall.correction.refresh_momentum,
+                    }),
             },
             max_step_displacement: c.wall.max_step_displacement * l,
             max_step_retreat: c.wall.max_step_retreat * l,

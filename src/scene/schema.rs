@@ -436,11 +436,14 @@ pub struct CorrectionSection {
     pub refresh_lag: usize,
     /// The dummies of a refresh: `fresh` (placed and relaxed from scratch, as the
     /// precomputation) or `follow` (the last exact grid's, moved to the changed wall and
-    /// relaxed `refresh_iterations` times; the `poisson` arrangement only).
+    /// relaxed `refresh_iterations` times with momentum `refresh_momentum`; the `poisson`
+    /// arrangement only).
     #[serde(default)]
     pub refresh_dummies: RefreshDummies,
     #[serde(default = "default_refresh_iterations")]
     pub refresh_iterations: usize,
+    #[serde(default = "default_refresh_momentum")]
+    pub refresh_momentum: f64,
 }
 
 /// The dummies of a refresh (`wall.correction.refresh_dummies`).
@@ -453,7 +456,11 @@ pub enum RefreshDummies {
 }
 
 fn default_refresh_iterations() -> usize {
-    1000
+    300
+}
+
+fn default_refresh_momentum() -> f64 {
+    0.8
 }
 
 fn default_refresh_lag() -> usize {
@@ -486,6 +493,7 @@ impl Default for CorrectionSection {
             refresh_lag: default_refresh_lag(),
             refresh_dummies: RefreshDummies::Fresh,
             refresh_iterations: default_refresh_iterations(),
+            refresh_momentum: default_refresh_momentum(),
         }
     }
 }

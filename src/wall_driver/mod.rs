@@ -153,14 +153,22 @@ struct Recompute<const D: usize> {
 }
 
 /// How a changed wall's `C_m` is refreshed (`wall.correction.refresh`, `refresh_lag`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RefreshPolicy {
     pub mode: RefreshMode,
     pub lag: usize,
-    /// The relaxation iterations of dummies that follow a changed wall
-    /// (`wall.correction.refresh_dummies = "follow"`, `refresh_iterations`); none: fresh
-    /// dummies.
-    pub follow: Option<usize>,
+    /// The relaxation of dummies that follow a changed wall
+    /// (`wall.correction.refresh_dummies = "follow"`); none: fresh dummies.
+    pub follow: Option<Follow>,
+}
+
+/// The relaxation of dummies that follow a changed wall (`wall.correction.refresh_iterations`,
+/// `refresh_momentum`; `src/boundary/dummy/follow.rs`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Follow {
+    pub iterations: usize,
+    /// The momentum `beta` of the relaxation (`src/boundary/dummy/relaxation.rs`).
+    pub momentum: f64,
 }
 
 /// Applies wall-parameter changes to a simulation.
@@ -199,7 +207,7 @@ impl<const D: usize> WallDriver<D> {
                     settings,
                     calibration,
                     distance: s.distance,
-                    follow_iterations: policy.follow.unwrap_or(0),
+                    follow: policy.follow.unwrap_or_default(),
                 },
                 tolerance,
                 mode: policy.mode,

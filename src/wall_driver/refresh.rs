@@ -14,6 +14,7 @@
 //! boundary after the job is done (live front ends: the run never waits), `blocking` on
 //! the stepping thread before the step, as without this module.
 
+use super::Follow;
 use crate::boundary::corrected::NodeValues;
 use crate::boundary::dummy::{follow_dummies, place_dummies, Arrangement, DummyParticles};
 use crate::boundary::{CorrectionGrid, FlatCalibration, FlatWallTable, PrecomputeSettings};
@@ -58,8 +59,8 @@ pub(super) struct Plan {
     pub settings: PrecomputeSettings,
     pub calibration: FlatCalibration,
     pub distance: DistanceEstimate,
-    /// Relaxation iterations of dummies that follow a changed wall.
-    pub follow_iterations: usize,
+    /// Relaxation iterations and momentum of dummies that follow a changed wall.
+    pub follow: Follow,
 }
 
 /// The dummies a refresh starts from: the wall they were placed for and the dummies.
@@ -146,7 +147,8 @@ impl Plan {
                 old,
                 &dummy_box,
                 &s.dummy,
-                self.follow_iterations,
+                self.follow.iterations,
+                self.follow.momentum,
             ),
             _ => place_dummies(wall, &dummy_box, &s.dummy, s.arrangement),
         };

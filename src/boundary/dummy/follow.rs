@@ -9,12 +9,14 @@
 //! placement matches it): extra dummies are removed by sample elimination, and where the
 //! wall grew fresh Poisson samples are added, those elimination keeps against the moved
 //! dummies (the farthest from every dummy); then a short relaxation evens the arrangement
-//! out.
+//! out, with momentum (`relaxation.rs`): 300 iterations at `beta = 0.8` leave the grid as
+//! close to a fresh precomputation as 1000 without it (`docs/method.md`, "Dummies that
+//! follow the wall").
 
 use super::elimination::{eliminate, packing_distance};
 use super::grid::PointGrid;
 use super::poisson_disk::in_band;
-use super::relaxation::{relax_surface, relax_volume};
+use super::relaxation::{relax_surface, relax_volume, RelaxParams};
 use super::{surface_raw, targets, volume_raw, DummyParticles, DummySettings};
 use crate::geometry::{Aabb, ImplicitField, Vector};
 use rayon::prelude::*;
@@ -26,7 +28,8 @@ const PROJECT_ITER: usize = 40;
 const HOLE: f64 = 0.5;
 
 /// The dummies of `old` (placed for `old_wall`) inside `region`, moved to `wall` and
-/// relaxed `iterations` times on the surface and in the volume.
+/// relaxed `iterations` times on the surface and in the volume, with momentum `momentum`
+/// ([`super::relaxation::RelaxParams::momentum`]).
 pub fn follow_dummies<const D: usize, F: ImplicitField<D>, G: ImplicitField<D>>(
     old_wall: &G,
     wall: &F,
@@ -34,6 +37,7 @@ pub fn follow_dummies<const D: usize, F: ImplicitField<D>, G: ImplicitField<D>>(
     region: &Aabb<D>,
     settings: &DummySettings,
     iterations: usize,
+    momentum: f64,
 ) -> DummyParticles<D> {
     let l = settings.spacing;
     let tol = PROJECT_TOL * l;
@@ -70,7 +74,11 @@ pub fn follow_dummies<const D: usize, F: ImplicitField<D>, G: ImplicitField<D>>(
         packing_distance(l, D - 1),
         || surface_raw(wall, region, settings, None),
     );
-    let surface = relax_surface(wall, region, &surface, l, &settings.relax(iterations));
+    let relax = RelaxParams {
+        momentum,
+        ..settings.relax(iterations)
+    };
+    let surface = relax_surface(wall, region, &surface, l, &relax);
     let volume = counted(
         volume,
         &surface,
@@ -85,7 +93,7 @@ pub fn follow_dummies<const D: usize, F: ImplicitField<D>, G: ImplicitField<D>>(
         &volume,
         l,
         settings.thickness,
-        &settings.relax(iterations),
+        &relax,
     );
     DummyParticles { surface, volume }
 }

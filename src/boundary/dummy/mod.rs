@@ -123,6 +123,7 @@ impl DummySettings {
             strength: self.relax_strength,
             cap: self.relax_cap,
             support: self.relax_support,
+            momentum: 0.0,
         }
     }
 }

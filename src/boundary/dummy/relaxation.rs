@@ -17,6 +17,18 @@
 //! 0.5) and cap `c` (default 0.2). The sample count is kept, so the equilibrium is the
 //! most even arrangement at the density fixed by the count.
 //!
+//! With momentum `beta > 0` (the heavy-ball method of B. T. Polyak, "Some methods of
+//! speeding up the convergence of iteration methods", USSR Comput. Math. Math. Phys. 4(5),
+//! 1964) a sample's move adds `beta` times its last one, `v_i` (tangential on the surface),
+//! before the cap: `dx_i <- dx_i + beta v_i`, unless `v_i . dx_i <= 0` (the sample
+//! overshot: it restarts from rest, a per-sample version of the restart of B. O'Donoghue &
+//! E. Candes, "Adaptive restart for accelerated gradient schemes", Found. Comput. Math.
+//! 15, 2015). The long, smooth density variations that plain repulsion evens out slowly
+//! go several times faster (`docs/method.md`, "Dummies that follow the wall"). `v_i` is
+//! the move actually made (after the projection or the band's constraint; zero for a
+//! rejected one), so the result still does not depend on the thread count. `beta = 0`
+//! is plain repulsion, bit for bit.
+//!
 //! * Surface ([`relax_surface`]): the displacement's normal component is removed, the moved
 //!   sample is projected back onto `f = 0`, and neighbours on the other side of a thin wall
 //!   (opposite normals and behind the sample's tangent plane) are ignored. A move that fails to project or leaves the region is
@@ -53,6 +65,8 @@ pub struct RelaxParams {
     pub cap: f64,
     /// `h / l`: kernel support in units of the spacing.
     pub support: f64,
+    /// `beta`: the fraction of a sample's last move carried into its next one (0: none).
+    pub momentum: f64,
 }
 
 impl RelaxParams {
@@ -62,6 +76,7 @@ impl RelaxParams {
             strength: 0.5,
             cap: 0.2,
             support: 1.5,
+            momentum: 0.0,
         }
     }
 }
@@ -131,6 +146,42 @@ fn same_side<const D: usize>(ni: &Vector<D>, nj: &Vector<D>, e: &Vector<D>) -> b
     nj.dot(ni) > 0.0 || e.dot(ni) >= 0.0
 }
 
+/// The displacement `dx` with the fraction `beta` of the last one, `v`, added (its
+/// component along `normal`, when given, removed), unless `v` opposes `dx`: then the
+/// sample restarts from rest.
+#[inline]
+fn with_momentum<const D: usize>(
+    dx: Vector<D>,
+    mut v: Vector<D>,
+    beta: f64,
+    normal: Option<&Vector<D>>,
+) -> Vector<D> {
+    if beta == 0.0 || v.dot(&dx) <= 0.0 {
+        return dx;
+    }
+    if let Some(n) = normal {
+        v -= n * n.dot(&v);
+    }
+    dx + v * beta
+}
+
+/// A volume sample's wall distance and normal, when its last move evaluated the wall there.
+type Known<const D: usize> = Option<(f64, Vector<D>)>;
+
+fn unzip3<A, B, C>(v: Vec<(A, B, C)>) -> (Vec<A>, Vec<B>, Vec<C>) {
+    let mut out = (
+        Vec::with_capacity(v.len()),
+        Vec::with_capacity(v.len()),
+        Vec::with_capacity(v.len()),
+    );
+    for (a, b, c) in v {
+        out.0.push(a);
+        out.1.push(b);
+        out.2.push(c);
+    }
+    out
+}
+
 fn capped<const D: usize>(mut dx: Vector<D>, cap: f64) -> Vector<D> {
     let n = dx.norm();
     if n > cap {
@@ -155,11 +206,13 @@ pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
     // Each sample's normal: from the projection's last evaluation after a move (the
     // same bits as evaluating the wall there again).
     let mut normals: Vec<Vector<D>> = pts.par_iter().map(|p| wall.distance_normal(p).1).collect();
+    let beta = params.momentum;
+    let mut velocity = vec![Vector::<D>::zeros(); pts.len()];
     for _ in 0..params.iterations {
         lists.update(&pts, None);
         let repellers = all_ghosts(wall, region, None, &pts, None, h);
         let ghost_grid = PointGrid::from_points(h, &repellers);
-        let moved: Vec<(Vector<D>, Vector<D>)> = (0..pts.len())
+        let moved: Vec<(Vector<D>, Vector<D>, Vector<D>)> = (0..pts.len())
             .into_par_iter()
             .map(|i| {
                 let x = pts[i];
@@ -170,14 +223,17 @@ pub fn relax_surface<const D: usize, F: ImplicitField<D>>(
                 }) + ghost_repulsion(&x, &repellers, &ghost_grid, h))
                     * (params.strength * spacing);
                 dx -= n * n.dot(&dx);
+                let dx = with_momentum(dx, velocity[i], beta, Some(&n));
                 let y = x + capped(dx, cap);
                 match wall.project_with_value(&y, wall.eval(&y), tol, PROJECT_ITER) {
-                    Some((q, at_q)) if region.contains(&q) => (q, distance_normal_of(at_q).1),
-                    _ => (x, n),
+                    Some((q, at_q)) if region.contains(&q) => {
+                        (q, distance_normal_of(at_q).1, q - x)
+                    }
+                    _ => (x, n, Vector::<D>::zeros()),
                 }
             })
             .collect();
-        (pts, normals) = moved.into_iter().unzip();
+        (pts, normals, velocity) = unzip3(moved);
     }
     pts
 }
@@ -289,13 +345,15 @@ pub fn relax_volume<const D: usize, F: ImplicitField<D>>(
     let mut fixed_lists = VerletList::new(h, SKIN * spacing);
     // Each sample's wall distance and normal, when the last move evaluated the wall there.
     let mut known: Vec<Option<(f64, Vector<D>)>> = vec![None; pts.len()];
+    let beta = params.momentum;
+    let mut velocity = vec![Vector::<D>::zeros(); pts.len()];
     for _ in 0..params.iterations {
         lists.update(&pts, None);
         fixed_lists.update(&pts, Some(fixed));
         // Further repellers: this iteration's ghosts.
         let repellers = all_ghosts(wall, region, Some(thickness), &pts, Some(&known), h);
         let ghost_grid = PointGrid::from_points(h, &repellers);
-        let moved: Vec<(Vector<D>, Option<(f64, Vector<D>)>)> = (0..pts.len())
+        let moved: Vec<(Vector<D>, Known<D>, Vector<D>)> = (0..pts.len())
             .into_par_iter()
             .map(|i| {
                 let x = pts[i];
@@ -305,11 +363,14 @@ pub fn relax_volume<const D: usize, F: ImplicitField<D>>(
                     + repulsion(&x, fixed, near_fixed, h, |_| true)
                     + ghost_repulsion(&x, &repellers, &ghost_grid, h))
                     * (params.strength * spacing);
-                let dx = capped(dx, cap);
-                constrain(wall, region, thickness, x + dx).unwrap_or((x, known[i]))
+                let dx = capped(with_momentum(dx, velocity[i], beta, None), cap);
+                match constrain(wall, region, thickness, x + dx) {
+                    Some((y, k)) => (y, k, y - x),
+                    None => (x, known[i], Vector::<D>::zeros()),
+                }
             })
             .collect();
-        (pts, known) = moved.into_iter().unzip();
+        (pts, known, velocity) = unzip3(moved);
     }
     pts
 }

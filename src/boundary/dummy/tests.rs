@@ -360,3 +360,40 @@ fn surface_relaxation_does_not_pile_samples_into_a_sharp_corner() {
         assert!(sp.min > 0.6 * l, "min spacing {} l", sp.min / l);
     }
 }
+
+#[test]
+fn momentum_evens_out_a_long_density_wave_faster() {
+    // 251 samples on the paper's circle, bunched by a density wave of 8 periods around it
+    // (about 31 samples long, spacing from 0.7 l to 1.3 l): plain repulsion evens it out slowly (the wave's
+    // displacement diffuses), the heavy-ball relaxation several times faster (measured:
+    // spacing cv 0.215 at the start; after 100 iterations 0.088 plain, 0.0008 with
+    // `beta = 0.8`; after 300 plain 0.015).
+    use super::relaxation::{relax_surface, RelaxParams};
+    let (l, r0) = (0.01, 0.4);
+    let wall = circle(r0);
+    let region = Aabb::new(Vector::<2>::new(-0.5, -0.5), Vector::<2>::new(0.5, 0.5));
+    let n = 251;
+    let points: Vec<Vector<2>> = (0..n)
+        .map(|k| {
+            let phi = std::f64::consts::TAU * k as f64 / n as f64;
+            let theta = phi + 0.3 * (8.0 * phi).sin() / 8.0;
+            Vector::<2>::new(r0 * theta.cos(), r0 * theta.sin())
+        })
+        .collect();
+    let cv = |beta: f64, iterations: usize| {
+        let params = RelaxParams {
+            momentum: beta,
+            ..RelaxParams::new(iterations)
+        };
+        let relaxed = relax_surface(&wall, &region, &points, l, &params);
+        spacing_stats(&relaxed, l).cv
+    };
+    let start = spacing_stats(&points, l).cv;
+    let (plain, heavy, plain_long) = (cv(0.0, 100), cv(0.8, 100), cv(0.0, 300));
+    eprintln!("spacing cv: start {start:.4}, 100 plain {plain:.4}, 100 with momentum {heavy:.4}, 300 plain {plain_long:.4}");
+    assert!(heavy < 0.5 * plain, "momentum {heavy}, plain {plain}");
+    assert!(
+        heavy < plain_long,
+        "momentum at 100 {heavy}, plain at 300 {plain_long}"
+    );
+}
