@@ -378,9 +378,10 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// `u_n = (s_old - s_new) / interval` (signed distances `s`), enters the next step's
     /// wall collision and viscosity terms. `correction` is the grid of the moved wall.
     /// `measured`: every particle's signed distance to the wall now (`NaN` where farther
-    /// than twice the reach, [`Simulation::wall_distances_near`]) and to `wall`, when the
-    /// caller has them (the wall driver's step limit measures them), else computed; the
-    /// distances to `wall` also spare the new wall samples the particles far from it.
+    /// than twice the reach, [`Simulation::wall_distances_near`]) and to `wall` (a lower
+    /// bound beyond the reach, [`Simulation::wall_distances_changed`]), when the caller has
+    /// them (the wall driver's step limit measures them), else computed; the distances to
+    /// `wall` also spare the new wall samples the particles far from it.
     pub fn move_wall(
         &mut self,
         wall: F,
@@ -405,6 +406,9 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                     return 0.0;
                 }
                 let (s0, s1) = match measured {
+                    // Certainly beyond the moved wall's terms (the distance may be a lower
+                    // bound there: `Simulation::wall_distances_changed`).
+                    Some((_, b)) if b[i] > 2.0 * reach => return 0.0,
                     // (Not measured far from the wall, where the sample already returned.)
                     Some((a, b)) if a[i].is_nan() => {
                         (wall_terms::wall_distance(old, x, est, tol).0, b[i])
@@ -450,6 +454,28 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             .collect()
     }
 
+    /// Every particle's signed distance to `wall`, a changed state of this simulation's
+    /// wall, given `near` ([`Simulation::wall_distances_near`]): exact where `near` is
+    /// finite; where it is `NaN` (the particle certainly farther than twice the reach from
+    /// the wall now) a lower bound of at least the reach from one evaluation per block of
+    /// particles ([`super::wall_cache::block_bounds`], blocks of side `re`), exact where no
+    /// such bound holds. Beyond the reach only that bound matters: what the wall driver's
+    /// step limit measures a change with, without evaluating the changed wall at every
+    /// particle far from both.
+    pub fn wall_distances_changed(&self, wall: &F, near: &[f64]) -> Vec<f64> {
+        let s = &self.settings;
+        let (est, tol) = (s.distance, 1e-6 * s.spacing);
+        let pos = &self.particles.position;
+        let distance = |x: &Vector<D>| wall_terms::wall_distance(wall, x, est, tol).0;
+        let far = |i: usize| near.get(i).is_some_and(|d| d.is_nan());
+        let bounds =
+            super::wall_cache::block_bounds(pos, far, self.table.re(), self.wall_reach(), distance);
+        pos.par_iter()
+            .zip(bounds)
+            .map(|(x, b)| if b.is_nan() { distance(x) } else { b })
+            .collect()
+    }
+
     /// Take the correction grid out (to update it for a changed wall and hand it back
     /// through [`Simulation::move_wall`] or [`Simulation::replace_wall`]).
     pub fn take_correction(&mut self) -> Option<Arc<CorrectionGrid<D>>> {
@@ -492,7 +518,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
 
     /// How far from the wall its terms reach [m]: the kernel's `re`, or the wall collision
     /// distance when it is larger.
-    fn wall_reach(&self) -> f64 {
+    pub fn wall_reach(&self) -> f64 {
         let s = &self.settings;
         self.table.re().max(s.wall_collision_distance * s.spacing)
     }

@@ -119,3 +119,172 @@ impl<const D: usize> Entry<'_, D> {
 fn beyond<const D: usize>(d: f64, reference: &Vector<D>, x: &Vector<D>, t: f64) -> bool {
     d > t && d - K * (x - reference).norm() >= t
 }
+
+/// Lower bounds of the signed wall distances of the points `xs[i]` with `far(i)`, from one
+/// evaluation per block: the points are binned into cubes of side `side`, and a cube whose
+/// centre `c` lies at a finite signed distance `d_c` bounds each of its points `x` by
+/// `d_c - K |x - c|` (the Lipschitz bound of [`WallCache`], with its safety factor).
+/// Returns that bound where it is at least `t`, `NaN` for every other point (evaluate it
+/// itself): a changed wall's distance is then needed only where it may lie within `t`
+/// (`Simulation::wall_distances_changed`).
+pub fn block_bounds<const D: usize>(
+    xs: &[Vector<D>],
+    far: impl Fn(usize) -> bool + Sync,
+    side: f64,
+    t: f64,
+    distance: impl Fn(&Vector<D>) -> f64 + Sync,
+) -> Vec<f64> {
+    use rayon::prelude::*;
+    let mut out = vec![f64::NAN; xs.len()];
+    let idx: Vec<usize> = (0..xs.len()).into_par_iter().filter(|&i| far(i)).collect();
+    let Some(blocks) = Blocks::of(xs, &idx, side) else {
+        return out;
+    };
+    let at_centres: Vec<(Vector<D>, f64)> = (0..blocks.count())
+        .into_par_iter()
+        .filter_map(|b| {
+            let members = blocks.members(b);
+            (!members.is_empty()).then(|| {
+                let c = blocks.centre(xs[members[0]]);
+                (c, distance(&c))
+            })
+        })
+        .collect();
+    let filled = (0..blocks.count()).filter(|&b| !blocks.members(b).is_empty());
+    for ((c, d), b) in at_centres.into_iter().zip(filled) {
+        for &i in blocks.members(b) {
+            let bound = d - K * (xs[i] - c).norm();
+            if d.is_finite() && bound >= t {
+                out[i] = bound;
+            }
+        }
+    }
+    out
+}
+
+/// Points binned into cubes of a side (a counting sort over the cubes of their bounding
+/// box).
+struct Blocks<const D: usize> {
+    lo: Vector<D>,
+    side: f64,
+    /// The points of cube `b` are `order[start[b]..start[b + 1]]`.
+    start: Vec<usize>,
+    order: Vec<usize>,
+}
+
+impl<const D: usize> Blocks<D> {
+    /// The points `xs[i]` for `i` in `idx`; `None` when there are none, or when their box
+    /// holds more cubes than a few per point (points strewn far apart: evaluate each).
+    fn of(xs: &[Vector<D>], idx: &[usize], side: f64) -> Option<Self> {
+        let first = xs[*idx.first()?];
+        let (lo, hi) = idx.iter().fold((first, first), |(lo, hi), &i| {
+            (lo.inf(&xs[i]), hi.sup(&xs[i]))
+        });
+        let dims: Vec<f64> = (0..D)
+            .map(|k| ((hi[k] - lo[k]) / side).floor() + 1.0)
+            .collect();
+        let cubes: f64 = dims.iter().product();
+        // (`NaN` for points at non-finite positions: no blocks either.)
+        if cubes.is_nan() || cubes > (4 * idx.len() + 64) as f64 {
+            return None;
+        }
+        let mut blocks = Self {
+            lo,
+            side,
+            start: vec![0; cubes as usize + 1],
+            order: vec![0; idx.len()],
+        };
+        let stride: Vec<usize> = (0..D)
+            .map(|k| dims[k + 1..].iter().product::<f64>() as usize)
+            .collect();
+        let cube = |x: &Vector<D>| -> usize {
+            (0..D)
+                .map(|k| {
+                    (((x[k] - lo[k]) / side).floor() as usize).min(dims[k] as usize - 1) * stride[k]
+                })
+                .sum()
+        };
+        let of: Vec<usize> = idx.iter().map(|&i| cube(&xs[i])).collect();
+        for &b in &of {
+            blocks.start[b + 1] += 1;
+        }
+        for b in 0..cubes as usize {
+            blocks.start[b + 1] += blocks.start[b];
+        }
+        let mut next = blocks.start.clone();
+        for (&i, &b) in idx.iter().zip(&of) {
+            blocks.order[next[b]] = i;
+            next[b] += 1;
+        }
+        Some(blocks)
+    }
+
+    fn count(&self) -> usize {
+        self.start.len() - 1
+    }
+
+    fn members(&self, b: usize) -> &[usize] {
+        &self.order[self.start[b]..self.start[b + 1]]
+    }
+
+    /// The centre of the cube holding `x`.
+    fn centre(&self, x: Vector<D>) -> Vector<D> {
+        x.map_with_location(|k, _, v| {
+            let n = ((v - self.lo[k]) / self.side).floor();
+            self.lo[k] + (n + 0.5) * self.side
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Random points in the disc of radius 0.4, the paper's circle's signed distance.
+    fn disc() -> (Vec<Vector<2>>, impl Fn(&Vector<2>) -> f64 + Sync) {
+        let mut rng = crate::rng::SplitMix64::new(7);
+        let xs: Vec<Vector<2>> = (0..3000)
+            .map(|_| Vector::<2>::new(rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4)))
+            .filter(|x| x.norm() < 0.4)
+            .collect();
+        (xs, |x: &Vector<2>| 0.4 - x.norm())
+    }
+
+    #[test]
+    fn block_bounds_are_lower_bounds_beyond_the_threshold() {
+        let (xs, distance) = disc();
+        let (side, t) = (0.031, 0.031);
+        let far = |i: usize| distance(&xs[i]) > 0.062;
+        let b = block_bounds(&xs, far, side, t, &distance);
+        let mut bounded = 0;
+        for (i, x) in xs.iter().enumerate() {
+            if b[i].is_nan() {
+                continue;
+            }
+            bounded += 1;
+            assert!(far(i), "a point not asked for got a bound");
+            assert!(
+                b[i] >= t && b[i] <= distance(x),
+                "{} at distance {}",
+                b[i],
+                distance(x)
+            );
+        }
+        // Most of the far points (|x| < 0.338) are bounded without their own evaluation:
+        // all those more than t + K side / sqrt(2) + side / sqrt(2) inside.
+        let deep = xs.iter().filter(|x| distance(x) > t + 3.0 * side).count();
+        assert!(bounded >= deep, "{bounded} bounded, {deep} deep inside");
+    }
+
+    #[test]
+    fn block_bounds_evaluate_each_point_when_strewn_apart() {
+        // Two clusters a kilometre apart: their box holds millions of cubes, so no block
+        // is made (every point is evaluated itself), and a vanishing-gradient centre
+        // (an infinite distance) bounds nothing.
+        let xs = vec![Vector::<2>::zeros(), Vector::<2>::new(1000.0, 1000.0)];
+        let b = block_bounds(&xs, |_| true, 0.03, 0.03, |_| 1.0);
+        assert!(b.iter().all(|v| v.is_nan()));
+        let b = block_bounds(&xs[..1], |_| true, 0.03, 0.03, |_| f64::INFINITY);
+        assert!(b[0].is_nan());
+    }
+}

@@ -245,18 +245,6 @@ impl<const D: usize> WallDriver<D> {
         self
     }
 
-    /// The signed wall distance of every particle [m] (positive in front of the wall).
-    fn distances(sim: &Simulation<D, Wall<D>>, wall: &Wall<D>) -> Vec<f64> {
-        use rayon::prelude::*;
-        let s = sim.settings();
-        let (est, tol) = (s.distance, 1e-6 * s.spacing);
-        sim.particles()
-            .position
-            .par_iter()
-            .map(|x| wall_distance(wall, x, est, tol).0)
-            .collect()
-    }
-
     /// How far `changes` would move the wall at the fluid [m], from the particles' signed
     /// distances `old` to the wall now (`NaN` where certainly far from it,
     /// `Simulation::wall_distances_near`): the largest decrease (`approach`) and increase
@@ -272,7 +260,7 @@ impl<const D: usize> WallDriver<D> {
         for (name, v) in changes {
             wall.set_param(name, *v)?;
         }
-        let new = Self::distances(sim, &wall);
+        let new = sim.wall_distances_changed(&wall, old);
         let s = sim.settings();
         let (re, est, tol) = (s.re, s.distance, 1e-6 * s.spacing);
         let pos = &sim.particles().position;
