@@ -344,23 +344,20 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     }
 
     /// [`Simulation::replace_wall`]; `seed`, when given, is every particle's signed
-    /// distance to `wall` at its position, recorded in the wall cache so that the new wall
-    /// samples skip the particles far from it.
+    /// distance and normal to `wall` at its position ([`Simulation::wall_distances_changed`]),
+    /// which the new wall samples take instead of evaluating the wall again.
     fn replace_wall_seeded(
         &mut self,
         wall: F,
         correction: Option<Arc<CorrectionGrid<D>>>,
-        seed: Option<&[f64]>,
+        seed: Option<&[DistanceNormal<D>]>,
     ) {
         self.wall = wall;
         if self.settings.wall_model == WallModelKind::Corrected {
             self.correction = correction;
         }
         self.reset_wall_cache();
-        if let Some(new) = seed {
-            self.wall_cache.record_all(&self.particles.position, new);
-        }
-        self.update_wall_samples();
+        self.update_wall_samples_from(seed);
     }
 
     /// Replace the `C_m` grid of the unchanged wall (the exact values of a refresh that ran
@@ -387,7 +384,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         wall: F,
         correction: Option<Arc<CorrectionGrid<D>>>,
         interval: f64,
-        measured: Option<(&[f64], &[f64])>,
+        measured: Option<(&[f64], &[DistanceNormal<D>])>,
     ) {
         let s = &self.settings;
         let (est, tol) = (s.distance, 1e-6 * s.spacing);
@@ -408,12 +405,12 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                 let (s0, s1) = match measured {
                     // Certainly beyond the moved wall's terms (the distance may be a lower
                     // bound there: `Simulation::wall_distances_changed`).
-                    Some((_, b)) if b[i] > 2.0 * reach => return 0.0,
+                    Some((_, b)) if b[i].0 > 2.0 * reach => return 0.0,
                     // (Not measured far from the wall, where the sample already returned.)
                     Some((a, b)) if a[i].is_nan() => {
-                        (wall_terms::wall_distance(old, x, est, tol).0, b[i])
+                        (wall_terms::wall_distance(old, x, est, tol).0, b[i].0)
                     }
-                    Some((a, b)) => (a[i], b[i]),
+                    Some((a, b)) => (a[i], b[i].0),
                     None => (
                         wall_terms::wall_distance(old, x, est, tol).0,
                         wall_terms::wall_distance(&wall, x, est, tol).0,
@@ -454,25 +451,32 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             .collect()
     }
 
-    /// Every particle's signed distance to `wall`, a changed state of this simulation's
-    /// wall, given `near` ([`Simulation::wall_distances_near`]): exact where `near` is
-    /// finite; where it is `NaN` (the particle certainly farther than twice the reach from
-    /// the wall now) a lower bound of at least the reach from one evaluation per block of
-    /// particles ([`super::wall_cache::block_bounds`], blocks of side `re`), exact where no
-    /// such bound holds. Beyond the reach only that bound matters: what the wall driver's
-    /// step limit measures a change with, without evaluating the changed wall at every
-    /// particle far from both.
-    pub fn wall_distances_changed(&self, wall: &F, near: &[f64]) -> Vec<f64> {
+    /// Every particle's signed distance and normal to `wall`, a changed state of this
+    /// simulation's wall, given `near` ([`Simulation::wall_distances_near`]): exact where
+    /// `near` is finite; where it is `NaN` (the particle certainly farther than twice the
+    /// reach from the wall now) a lower bound of at least the reach, with a zero normal,
+    /// from one evaluation per block of particles ([`super::wall_cache::block_bounds`],
+    /// blocks of side `re`), exact where no such bound holds. Beyond the reach only that
+    /// bound matters: what the wall driver's step limit measures a change with, without
+    /// evaluating the changed wall at every particle far from both; [`Simulation::move_wall`]
+    /// takes them for the new wall samples.
+    pub fn wall_distances_changed(&self, wall: &F, near: &[f64]) -> Vec<DistanceNormal<D>> {
         let s = &self.settings;
         let (est, tol) = (s.distance, 1e-6 * s.spacing);
         let pos = &self.particles.position;
-        let distance = |x: &Vector<D>| wall_terms::wall_distance(wall, x, est, tol).0;
+        let distance = |x: &Vector<D>| wall_terms::wall_distance(wall, x, est, tol);
         let far = |i: usize| near.get(i).is_some_and(|d| d.is_nan());
-        let bounds =
-            super::wall_cache::block_bounds(pos, far, self.table.re(), self.wall_reach(), distance);
+        let (re, reach) = (self.table.re(), self.wall_reach());
+        let bounds = super::wall_cache::block_bounds(pos, far, re, reach, |x| distance(x).0);
         pos.par_iter()
             .zip(bounds)
-            .map(|(x, b)| if b.is_nan() { distance(x) } else { b })
+            .map(|(x, b)| {
+                if b.is_nan() {
+                    distance(x)
+                } else {
+                    (b, Vector::<D>::zeros())
+                }
+            })
             .collect()
     }
 
@@ -531,6 +535,13 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     }
 
     fn update_wall_samples(&mut self) {
+        self.update_wall_samples_from(None);
+    }
+
+    /// [`Simulation::update_wall_samples`]; `known`, when given, is every particle's signed
+    /// distance and normal to the wall at its position ([`fill_wall_samples`]).
+    fn update_wall_samples_from(&mut self, known: Option<&[DistanceNormal<D>]>) {
+        let known = known.filter(|k| k.len() == self.particles.len());
         if self.wall_cache.len() != self.particles.len() {
             self.reset_wall_cache();
         }
@@ -554,13 +565,13 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                         let distance =
                             |x: &Vector<D>| wall_terms::wall_distance(old, x, est, tol).0;
                         let model = model.made_for(&distance, *tolerance);
-                        fill_wall_samples(&model, wall, est, tol, pos, cache, out)
+                        fill_wall_samples(&model, wall, (est, tol), pos, known, cache, out)
                     }
-                    None => fill_wall_samples(&model, wall, est, tol, pos, cache, out),
+                    None => fill_wall_samples(&model, wall, (est, tol), pos, known, cache, out),
                 }
             }
             (WallModelKind::Flat | WallModelKind::Corrected, _) => {
-                fill_wall_samples(&Flat::new(table), wall, est, tol, pos, cache, out)
+                fill_wall_samples(&Flat::new(table), wall, (est, tol), pos, known, cache, out)
             }
         });
     }
@@ -1123,12 +1134,19 @@ fn wall_speed_of(speed: &[f64], i: usize) -> f64 {
 }
 
 /// The wall samples of all particles with the wall-weight model `model`.
+/// A signed wall distance and the unit normal there (zero: none, or the distance is a
+/// lower bound, [`Simulation::wall_distances_changed`]).
+pub type DistanceNormal<const D: usize> = (f64, Vector<D>);
+
+/// The wall samples of the particles at `pos`; `known[i]`, when given, is particle `i`'s
+/// signed distance and normal to `wall` (a zero normal: a lower bound of the distance, or
+/// no normal there), taken instead of evaluating the wall: the same samples.
 fn fill_wall_samples<const D: usize, F: ImplicitField<D>, M: WallWeightModel<D>>(
     model: &M,
     wall: &F,
-    est: DistanceEstimate,
-    tol: f64,
+    (est, tol): (DistanceEstimate, f64),
     pos: &[Vector<D>],
+    known: Option<&[DistanceNormal<D>]>,
     cache: &mut WallCache<D>,
     out: &mut [WallSample<D>],
 ) {
@@ -1136,13 +1154,24 @@ fn fill_wall_samples<const D: usize, F: ImplicitField<D>, M: WallWeightModel<D>>
     out.par_iter_mut()
         .zip(pos)
         .zip(cache.par_entries())
-        .for_each(|((o, x), mut c)| {
+        .enumerate()
+        .for_each(|(i, ((o, x), mut c))| {
             // Certainly at least `re` away: `sample` would return `far` too.
             if c.certainly_beyond(x, reach) {
                 *o = WallSample::far();
                 return;
             }
-            let (sd, normal) = wall_terms::wall_distance(wall, x, est, tol);
+            let (sd, normal) = match known.map(|k| k[i]) {
+                // Beyond the reach (or a bound beyond it): `far`, as `certainly_beyond` finds
+                // once the distance is recorded.
+                Some((d, _)) if d > reach => {
+                    c.record(x, d);
+                    *o = WallSample::far();
+                    return;
+                }
+                Some((d, n)) if n != Vector::<D>::zeros() => (d, n),
+                _ => wall_terms::wall_distance(wall, x, est, tol),
+            };
             c.record(x, sd);
             *o = model.sample(x, sd, normal);
             if o.near() {

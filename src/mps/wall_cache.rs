@@ -53,26 +53,6 @@ impl<const D: usize> WallCache<D> {
         }
     }
 
-    /// Record an evaluation of every particle: signed distances `s` at `xs` (the lengths
-    /// must be the cache's).
-    pub fn record_all(&mut self, xs: &[Vector<D>], s: &[f64]) {
-        assert!(xs.len() == self.len() && s.len() == self.len());
-        let cap = self.cap;
-        for ((r, d), (x, &si)) in self
-            .reference
-            .iter_mut()
-            .zip(self.distance.iter_mut())
-            .zip(xs.iter().zip(s))
-        {
-            (Entry {
-                reference: r,
-                distance: d,
-                cap,
-            })
-            .record(x, si);
-        }
-    }
-
     pub fn is_empty(&self) -> bool {
         self.distance.is_empty()
     }

@@ -27,6 +27,7 @@ pub use refresh::{PendingRefresh, RefreshMode, RefreshState};
 use crate::boundary::dummy::DummyParticles;
 use crate::boundary::{CorrectionGrid, FlatCalibration, PrecomputeSettings};
 use crate::geometry::{ParamError, Wall};
+use crate::mps::simulation::DistanceNormal;
 use crate::mps::wall_terms::wall_distance;
 use crate::mps::{Simulation, WallModelKind};
 use crate::schedule::Motion;
@@ -83,11 +84,12 @@ pub struct WallUpdateStats {
 }
 
 /// The step limit's measurement of a change (see [`WallDriver::limit`]).
-struct Measured {
+struct Measured<const D: usize> {
     step: usize,
     changes: Vec<(String, f64)>,
     old: Vec<f64>,
-    new: Vec<f64>,
+    /// With the normals ([`Simulation::wall_distances_changed`]).
+    new: Vec<DistanceNormal<D>>,
 }
 
 /// A wall displacement at the fluid [m]: the largest move into it and away from it.
@@ -183,7 +185,7 @@ pub struct WallDriver<const D: usize> {
     /// What the step limit measured for the change it returned: the step boundary, the
     /// change, the particles' signed distances to the wall then and after it (reused by
     /// [`WallDriver::set_params`] for the wall's velocity).
-    measured: Option<Measured>,
+    measured: Option<Measured<D>>,
     pub stats: WallUpdateStats,
 }
 
@@ -254,7 +256,7 @@ impl<const D: usize> WallDriver<D> {
         sim: &Simulation<D, Wall<D>>,
         old: &[f64],
         changes: &[(String, f64)],
-    ) -> Result<(Shift, Vec<f64>), ParamError> {
+    ) -> Result<(Shift, Vec<DistanceNormal<D>>), ParamError> {
         use rayon::prelude::*;
         let mut wall = sim.wall().clone();
         for (name, v) in changes {
@@ -268,7 +270,7 @@ impl<const D: usize> WallDriver<D> {
             .par_iter()
             .zip(old)
             .zip(pos)
-            .map(|((&b, &a), x)| {
+            .map(|((&(b, _), &a), x)| {
                 // A particle far from the wall now that the change brings near it.
                 let a = if a.is_nan() && b < re {
                     wall_distance(sim.wall(), x, est, tol).0
