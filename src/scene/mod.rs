@@ -456,7 +456,7 @@ impl Scene {
                 lag: c.wall.correction.refresh_lag,
                 follow: (c.wall.correction.refresh_dummies == schema::RefreshDummies::Follow)
                     .then_some(crate::wall_driver::Follow {
-                        iterations: c.wall.correction.refresh_iterations,
+                        iterations: c.wall.correction.follow_iterations(),
                         momentum: c.wall.correction.refresh_momentum,
                     }),
             },

@@ -436,12 +436,16 @@ pub struct CorrectionSection {
     pub refresh_lag: usize,
     /// The dummies of a refresh: `fresh` (placed and relaxed from scratch, as the
     /// precomputation) or `follow` (the last exact grid's, moved to the changed wall and
-    /// relaxed `refresh_iterations` times with momentum `refresh_momentum`; the `poisson`
-    /// arrangement only).
+    /// relaxed with momentum `refresh_momentum`, `refresh_iterations` times on the wall and
+    /// `refresh_volume_iterations` times behind it; the `poisson` arrangement only).
     #[serde(default)]
     pub refresh_dummies: RefreshDummies,
-    #[serde(default = "default_refresh_iterations")]
-    pub refresh_iterations: usize,
+    /// Unset: 300.
+    #[serde(default)]
+    pub refresh_iterations: Option<usize>,
+    /// Unset: `refresh_iterations` when that is set, else 100.
+    #[serde(default)]
+    pub refresh_volume_iterations: Option<usize>,
     #[serde(default = "default_refresh_momentum")]
     pub refresh_momentum: f64,
 }
@@ -453,10 +457,6 @@ pub enum RefreshDummies {
     #[default]
     Fresh,
     Follow,
-}
-
-fn default_refresh_iterations() -> usize {
-    300
 }
 
 fn default_refresh_momentum() -> f64 {
@@ -473,6 +473,19 @@ fn default_recompute_tolerance() -> f64 {
 
 fn default_smoothing() -> f64 {
     1.0
+}
+
+impl CorrectionSection {
+    /// The relaxation iterations of dummies that follow a changed wall, on the wall and
+    /// behind it (`refresh_iterations`, `refresh_volume_iterations`).
+    pub fn follow_iterations(&self) -> (usize, usize) {
+        let surface = self.refresh_iterations.unwrap_or(300);
+        let volume = self
+            .refresh_volume_iterations
+            .or(self.refresh_iterations)
+            .unwrap_or(100);
+        (surface, volume)
+    }
 }
 
 impl Default for CorrectionSection {
@@ -492,7 +505,8 @@ impl Default for CorrectionSection {
             refresh: None,
             refresh_lag: default_refresh_lag(),
             refresh_dummies: RefreshDummies::Fresh,
-            refresh_iterations: default_refresh_iterations(),
+            refresh_iterations: None,
+            refresh_volume_iterations: None,
             refresh_momentum: default_refresh_momentum(),
         }
     }

@@ -165,10 +165,11 @@ pub struct RefreshPolicy {
 }
 
 /// The relaxation of dummies that follow a changed wall (`wall.correction.refresh_iterations`,
-/// `refresh_momentum`; `src/boundary/dummy/follow.rs`).
+/// `refresh_volume_iterations`, `refresh_momentum`; `src/boundary/dummy/follow.rs`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Follow {
-    pub iterations: usize,
+    /// On the wall, behind it.
+    pub iterations: (usize, usize),
     /// The momentum `beta` of the relaxation (`src/boundary/dummy/relaxation.rs`).
     pub momentum: f64,
 }

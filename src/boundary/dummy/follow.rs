@@ -9,9 +9,9 @@
 //! placement matches it): extra dummies are removed by sample elimination, and where the
 //! wall grew fresh Poisson samples are added, those elimination keeps against the moved
 //! dummies (the farthest from every dummy); then a short relaxation evens the arrangement
-//! out, with momentum (`relaxation.rs`): 300 iterations at `beta = 0.8` leave the grid as
-//! close to a fresh precomputation as 1000 without it (`docs/method.md`, "Dummies that
-//! follow the wall").
+//! out, with momentum (`relaxation.rs`): 300 iterations on the wall and 100 behind it at
+//! `beta = 0.8` leave the grid about as close to a fresh precomputation as 1000 of each
+//! without it (`docs/method.md`, "Dummies that follow the wall").
 
 use super::elimination::{eliminate, packing_distance};
 use super::grid::PointGrid;
@@ -28,15 +28,15 @@ const PROJECT_ITER: usize = 40;
 const HOLE: f64 = 0.5;
 
 /// The dummies of `old` (placed for `old_wall`) inside `region`, moved to `wall` and
-/// relaxed `iterations` times on the surface and in the volume, with momentum `momentum`
-/// ([`super::relaxation::RelaxParams::momentum`]).
+/// relaxed `iterations.0` times on the surface and `iterations.1` times in the volume,
+/// with momentum `momentum` ([`super::relaxation::RelaxParams::momentum`]).
 pub fn follow_dummies<const D: usize, F: ImplicitField<D>, G: ImplicitField<D>>(
     old_wall: &G,
     wall: &F,
     old: &DummyParticles<D>,
     region: &Aabb<D>,
     settings: &DummySettings,
-    iterations: usize,
+    (surface_iterations, volume_iterations): (usize, usize),
     momentum: f64,
 ) -> DummyParticles<D> {
     let l = settings.spacing;
@@ -74,11 +74,11 @@ pub fn follow_dummies<const D: usize, F: ImplicitField<D>, G: ImplicitField<D>>(
         packing_distance(l, D - 1),
         || surface_raw(wall, region, settings, None),
     );
-    let relax = RelaxParams {
+    let relax = |iterations| RelaxParams {
         momentum,
         ..settings.relax(iterations)
     };
-    let surface = relax_surface(wall, region, &surface, l, &relax);
+    let surface = relax_surface(wall, region, &surface, l, &relax(surface_iterations));
     let volume = counted(
         volume,
         &surface,
@@ -93,7 +93,7 @@ pub fn follow_dummies<const D: usize, F: ImplicitField<D>, G: ImplicitField<D>>(
         &volume,
         l,
         settings.thickness,
-        &relax,
+        &relax(volume_iterations),
     );
     DummyParticles { surface, volume }
 }
