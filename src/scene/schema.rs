@@ -454,8 +454,10 @@ pub struct CorrectionSection {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RefreshDummies {
-    #[default]
     Fresh,
+    /// The default since the relaxation has momentum (`docs/method.md`, "Dummies that
+    /// follow the wall"): as close to a fresh precomputation, several times faster.
+    #[default]
     Follow,
 }
 
@@ -504,7 +506,7 @@ impl Default for CorrectionSection {
             recompute_tolerance: default_recompute_tolerance(),
             refresh: None,
             refresh_lag: default_refresh_lag(),
-            refresh_dummies: RefreshDummies::Fresh,
+            refresh_dummies: RefreshDummies::Follow,
             refresh_iterations: None,
             refresh_volume_iterations: None,
             refresh_momentum: default_refresh_momentum(),
