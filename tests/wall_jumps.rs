@@ -221,3 +221,38 @@ fn unlimited_jump_diverges(case: &str, overrides: &[(&str, &str)], param: &str, 
         "the unlimited jump ran on: the test shows nothing"
     );
 }
+
+/// A part of the wall far from every particle that a put moves into the fluid: an
+/// obstacle (a disc of radius 2 cm) jumps from 1 m outside the paper's circle to its middle,
+/// where the particles are far from the wall before the change. The step limit sees them
+/// (`Simulation::wall_distances_changed` bounds far particles by blocks, and must not
+/// bound these): the first step takes only a part of the jump. Would catch a block bound
+/// that cleared the particles the obstacle lands on (the whole jump in one step).
+#[test]
+fn an_obstacle_jumping_from_far_away_into_the_fluid_is_limited() {
+    let sc = scene(
+        CIRCLE,
+        &[
+            ("wall.model", "flat"),
+            (
+                "wall.params.a",
+                "{ value = 1.0, min = -2.0, max = 2.0, unit = \"m\" }",
+            ),
+            (
+                "wall.shape.f",
+                "\"min(radius^2 - x^2 - y^2, (x - a)^2 + (y + 0.2)^2 - 0.0004)\"",
+            ),
+        ],
+    );
+    let mut runner = Runner::<2>::new(&sc).unwrap();
+    for _ in 0..5 {
+        runner.step().unwrap();
+    }
+    runner.set_params(&[("a".to_string(), 0.0)]).unwrap();
+    runner.step().unwrap();
+    let a = runner.simulation().wall().params().get("a").unwrap();
+    let w = runner.wall_stats();
+    eprintln!("after one step: a = {a}, {} limited steps", w.limited_steps);
+    assert!(w.limited_steps >= 1, "the jump was not limited");
+    assert!(a > 0.1, "the obstacle reached x = {a} m in one step");
+}
