@@ -377,8 +377,8 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// `measured`: every particle's signed distance to the wall now (`NaN` where farther
     /// than twice the reach, [`Simulation::wall_distances_near`]) and to `wall` (a lower
     /// bound beyond the reach, [`Simulation::wall_distances_changed`]), when the caller has
-    /// them (the wall driver's step limit measures them), else computed; the distances to
-    /// `wall` also spare the new wall samples the particles far from it.
+    /// them (the wall driver's step limit measures them), else computed; the new wall
+    /// samples take the distances and normals to `wall` instead of evaluating it again.
     pub fn move_wall(
         &mut self,
         wall: F,
@@ -1133,12 +1133,11 @@ fn wall_speed_of(speed: &[f64], i: usize) -> f64 {
     speed.get(i).copied().unwrap_or(0.0)
 }
 
-/// The wall samples of all particles with the wall-weight model `model`.
 /// A signed wall distance and the unit normal there (zero: none, or the distance is a
 /// lower bound, [`Simulation::wall_distances_changed`]).
 pub type DistanceNormal<const D: usize> = (f64, Vector<D>);
 
-/// The wall samples of the particles at `pos`; `known[i]`, when given, is particle `i`'s
+/// The wall samples of the particles at `pos` with the wall-weight model `model`; `known[i]`, when given, is particle `i`'s
 /// signed distance and normal to `wall` (a zero normal: a lower bound of the distance, or
 /// no normal there), taken instead of evaluating the wall: the same samples.
 fn fill_wall_samples<const D: usize, F: ImplicitField<D>, M: WallWeightModel<D>>(

@@ -120,18 +120,17 @@ pub fn block_bounds<const D: usize>(
     let Some(blocks) = Blocks::of(xs, &idx, side) else {
         return out;
     };
-    let at_centres: Vec<(Vector<D>, f64)> = (0..blocks.count())
-        .into_par_iter()
-        .filter_map(|b| {
-            let members = blocks.members(b);
-            (!members.is_empty()).then(|| {
-                let c = blocks.centre(xs[members[0]]);
-                (c, distance(&c))
-            })
+    let filled: Vec<usize> = (0..blocks.count())
+        .filter(|&b| !blocks.members(b).is_empty())
+        .collect();
+    let at_centres: Vec<(Vector<D>, f64)> = filled
+        .par_iter()
+        .map(|&b| {
+            let c = blocks.centre(xs[blocks.members(b)[0]]);
+            (c, distance(&c))
         })
         .collect();
-    let filled = (0..blocks.count()).filter(|&b| !blocks.members(b).is_empty());
-    for ((c, d), b) in at_centres.into_iter().zip(filled) {
+    for ((c, d), &b) in at_centres.into_iter().zip(&filled) {
         for &i in blocks.members(b) {
             let bound = d - K * (xs[i] - c).norm();
             if d.is_finite() && bound >= t {
