@@ -7,7 +7,9 @@
 //! dominated by the single nearest dummy, above it `W` tends to zero and the ratio to the
 //! error of the distance estimate. Grid nodes outside the band (including nodes behind the
 //! wall) take the value at the band edge along their normal: `x' = x_m + (d_c - d_m) n_m`
-//! with `d_c` the distance clamped to the band, `C_m = Z(x') / W(d_c)`.
+//! with `d_c` the distance clamped to the band, `C_m = Z(x') / W(d_c)`. Nodes farther than
+//! `re + 2 h` from the wall, in front of it or behind, keep `C_m = 1`: no particle within
+//! the kernel's reach interpolates them (grid spacing `h`).
 //!
 //! Two refinements keep `C_m` a measure of curvature alone (both are this project's, not
 //! the paper's text; see `docs/method.md`):
@@ -246,9 +248,11 @@ impl<const D: usize> CorrectionGrid<D> {
                 if !d.is_finite() || n.norm_squared() == 0.0 {
                     return (FlatWallValues::ones(), f64::INFINITY);
                 }
-                // Signed distance: negative behind the wall.
+                // Signed distance: negative behind the wall. No particle within the
+                // kernel's reach of the wall (in front or behind) interpolates a node
+                // farther than `re + 2 h` from it: such a node keeps 1.
                 let s = if f > 0.0 { d } else { -d };
-                if s >= re + 2.0 * h {
+                if s.abs() >= re + 2.0 * h {
                     return (FlatWallValues::ones(), s);
                 }
                 let share = ctx.corner_share(wall, &x, s, &n);
