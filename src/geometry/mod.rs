@@ -15,6 +15,7 @@ mod expr;
 mod field;
 mod params;
 mod primitives;
+mod quadric;
 mod shape;
 mod spec;
 mod surfaces;

@@ -2,7 +2,8 @@
 //! each computing its value and its gradient with respect to the coordinates (forward-mode
 //! differentiation), so one pass gives `f` and `grad f` together. The instructions run as a
 //! tree of closures ([`Tape`]), with the parameters' values folded in for a wall
-//! ([`Tape::fixed`]).
+//! ([`Tape::fixed`]); an expression that is a quadric in the coordinates runs from its
+//! coefficients instead (`quadric.rs`).
 //!
 //! The `exmex` interpreter ([`super::Expr`]) evaluates the expression and each partial
 //! derivative separately (`1 + D` passes, each copying its node list), which cost about a
@@ -14,6 +15,7 @@
 //! gradient passes its check against central differences; text the tape does not read stays
 //! with `exmex` (`docs/case-files.md`, `expr`).
 
+use super::quadric::Quadric;
 use super::Vector;
 
 /// A one-argument function of `exmex`'s default operators.
@@ -156,10 +158,16 @@ enum Op {
 /// evaluation needs neither a register file nor a dispatch per instruction (a register
 /// tape interpreted per point cost about 470 instructions on the paper's circle, the tree
 /// with its parameters folded in about 120).
+///
+/// An expression that is a polynomial of degree at most two in the coordinates (a
+/// quadric: the paper's circle, spheres, ellipses) is evaluated from its coefficients
+/// instead ([`Quadric`]), by [`Tape::eval`] and [`Tape::fixed`] alike.
 #[derive(Clone)]
 pub struct Tape<const D: usize> {
     ops: Vec<Op>,
     root: Dual<D>,
+    /// The expression is a quadric whatever the slots' values.
+    quadric: bool,
 }
 
 impl<const D: usize> std::fmt::Debug for Tape<D> {
@@ -326,18 +334,71 @@ fn build<const D: usize>(ops: &[Op], i: usize, fixed: Option<&[f64]>) -> Node<D>
             let r2 = y * y + xx * xx;
             (y.atan2(xx), zip(&gy, &gx, |p, q| (xx * p - y * q) / r2))
         }),
-        Op::Min(a, b) => binary(
-            node(a),
-            node(b),
-            |a, b| if a <= b || b.is_nan() { a } else { b },
-            |a, b| if a.0 <= b.0 || b.0.is_nan() { a } else { b },
-        ),
-        Op::Max(a, b) => binary(
-            node(a),
-            node(b),
-            |a, b| if a >= b || b.is_nan() { a } else { b },
-            |a, b| if a.0 >= b.0 || b.0.is_nan() { a } else { b },
-        ),
+        Op::Min(a, b) => binary(node(a), node(b), min_of, |a, b| {
+            if a.0 <= b.0 || b.0.is_nan() {
+                a
+            } else {
+                b
+            }
+        }),
+        Op::Max(a, b) => binary(node(a), node(b), max_of, |a, b| {
+            if a.0 >= b.0 || b.0.is_nan() {
+                a
+            } else {
+                b
+            }
+        }),
+    }
+}
+
+/// `exmex`'s `min`: `a` unless `b` is smaller (`a` when `b` is NaN).
+fn min_of(a: f64, b: f64) -> f64 {
+    if a <= b || b.is_nan() {
+        a
+    } else {
+        b
+    }
+}
+
+/// `exmex`'s `max`: `a` unless `b` is larger (`a` when `b` is NaN).
+fn max_of(a: f64, b: f64) -> f64 {
+    if a >= b || b.is_nan() {
+        a
+    } else {
+        b
+    }
+}
+
+/// Instruction `i` as a polynomial of degree at most two in the coordinates, with the
+/// slots' values `slots` ([`Quadric`]); `None` when it is not one. A subterm free of the
+/// coordinates is a constant of the tree's value (the same operations).
+fn quadric_of<const D: usize>(ops: &[Op], i: usize, slots: &[f64]) -> Option<Quadric<D>> {
+    let q = |j: usize| quadric_of::<D>(ops, j, slots);
+    let c = |j: usize| q(j)?.as_constant();
+    let constant = |v: f64| Some(Quadric::constant(v));
+    match ops[i] {
+        Op::Const(v) => constant(v),
+        Op::Slot(k) => constant(*slots.get(k)?),
+        Op::Coord(k) => Some(Quadric::coordinate(k)),
+        Op::Neg(a) => Some(q(a)?.neg()),
+        Op::Add(a, b) => Some(q(a)?.add(&q(b)?)),
+        Op::Sub(a, b) => Some(q(a)?.sub(&q(b)?)),
+        Op::Mul(a, b) => q(a)?.mul(&q(b)?),
+        Op::Div(a, b) => q(a)?.div(&q(b)?),
+        Op::PowI(a, k) => {
+            let a = q(a)?;
+            match (a.as_constant(), k) {
+                (Some(v), _) => constant(pow_int(v, k)),
+                (None, 1) => Some(a),
+                (None, 2) => a.mul(&a),
+                _ => None,
+            }
+        }
+        Op::PowConst(a, b) | Op::Pow(a, b) => constant(c(a)?.powf(c(b)?)),
+        Op::Fun(f, a) => constant(f.apply(c(a)?).0),
+        Op::Atan2(a, b) => constant(c(a)?.atan2(c(b)?)),
+        Op::Min(a, b) => constant(min_of(c(a)?, c(b)?)),
+        Op::Max(a, b) => constant(max_of(c(a)?, c(b)?)),
     }
 }
 
@@ -360,24 +421,56 @@ impl<const D: usize> Tape<D> {
         if p.pos != p.tokens.len() || p.ops.len() >= u16::MAX as usize {
             return None;
         }
-        let root = build::<D>(&p.ops, p.ops.len() - 1, None).dual();
-        Some(Self { ops: p.ops, root })
+        let last = p.ops.len() - 1;
+        let root = build::<D>(&p.ops, last, None).dual();
+        // Whether it is a quadric does not depend on the slots' values (the degree is the
+        // structure's), so any values tell.
+        let slots = 1 + p.ops.iter().fold(0, |m, op| match op {
+            Op::Slot(k) => m.max(*k),
+            _ => m,
+        });
+        let quadric = quadric_of::<D>(&p.ops, last, &vec![1.0; slots]).is_some();
+        Some(Self {
+            ops: p.ops,
+            root,
+            quadric,
+        })
+    }
+
+    /// The coefficients with the slots' values `slots`, when the expression is a quadric.
+    fn quadric(&self, slots: &[f64]) -> Option<Quadric<D>> {
+        self.quadric
+            .then(|| quadric_of::<D>(&self.ops, self.ops.len() - 1, slots))
+            .flatten()
     }
 
     /// Value and gradient at coordinates `x` with the slots' values `slots`.
     pub fn eval(&self, x: &Vector<D>, slots: &[f64]) -> (f64, Vector<D>) {
+        if let Some(q) = self.quadric(slots) {
+            return q.eval(x);
+        }
         let (f, g) = (self.root)(x, slots);
         (f, Vector::<D>::from(g))
     }
 
     /// The tape with the slots' values fixed to `slots` and folded in: the subtrees free
-    /// of the coordinates become constants. It gives [`Tape::eval`]'s bits with these
-    /// slots (the same operations in the same order).
+    /// of the coordinates become constants, a quadric its coefficients. It gives
+    /// [`Tape::eval`]'s bits with these slots (the same operations in the same order).
     pub fn fixed(&self, slots: &[f64]) -> impl Fn(&Vector<D>) -> (f64, Vector<D>) + Send + Sync {
-        let root = build::<D>(&self.ops, self.ops.len() - 1, Some(slots)).dual();
-        move |x| {
-            let (f, g) = root(x, &[]);
-            (f, Vector::<D>::from(g))
+        enum Fixed<const D: usize> {
+            Quadric(Quadric<D>),
+            Tree(Dual<D>),
+        }
+        let fixed = match self.quadric(slots) {
+            Some(q) => Fixed::Quadric(q),
+            None => Fixed::Tree(build::<D>(&self.ops, self.ops.len() - 1, Some(slots)).dual()),
+        };
+        move |x| match &fixed {
+            Fixed::Quadric(q) => q.eval(x),
+            Fixed::Tree(root) => {
+                let (f, g) = root(x, &[]);
+                (f, Vector::<D>::from(g))
+            }
         }
     }
 }
@@ -601,5 +694,91 @@ impl<F: Fn(&str) -> Option<(usize, Option<usize>)>> Parser<'_, F> {
         }
         let (slot, coord) = (self.slot_of)(name)?;
         Some(self.push(coord.map_or(Op::Slot(slot), Op::Coord)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `x` and `y` are the coordinates, `radius` and `k` the slots 0 and 1.
+    fn compile(text: &str) -> Tape<2> {
+        Tape::compile(text, |name| match name {
+            "x" => Some((0, Some(0))),
+            "y" => Some((1, Some(1))),
+            "radius" => Some((0, None)),
+            "k" => Some((1, None)),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("{text} compiles"))
+    }
+
+    const SLOTS: [f64; 2] = [0.4, -1.5];
+
+    /// Points of `[-2, 2]^2` in a fixed pseudo-random order.
+    fn points() -> impl Iterator<Item = Vector<2>> {
+        (0..500).map(|i| {
+            let t = i as f64;
+            Vector::<2>::new(2.0 * (1.7 * t).sin(), 2.0 * (2.3 * t + 0.5).cos())
+        })
+    }
+
+    #[test]
+    fn quadrics_are_evaluated_from_their_coefficients_as_the_tree_evaluates_them() {
+        for text in [
+            "radius^2 - x^2 - y^2",
+            "radius^2 - (x - 0.3)^2 - 2*y^2",
+            "(x*y - 1)/radius + 3*x - k",
+            "x^2/4 + (y - radius)^2 * k - 1",
+            "-(x + y)^2 + sin(radius) * x - min(radius, k) * y + atan2(k, 2)^3",
+        ] {
+            let tape = compile(text);
+            assert!(tape.quadric, "{text} is a quadric");
+            let fixed = tape.fixed(&SLOTS);
+            for x in points() {
+                let (f, g) = (tape.root)(&x, &SLOTS);
+                let (fq, gq) = tape.eval(&x, &SLOTS);
+                // The expanded form rounds differently: a few units of the largest term.
+                let scale = 1.0 + x.norm_squared();
+                assert!((f - fq).abs() <= 1e-14 * scale, "{text} at {x:?}: {f} {fq}");
+                for k in 0..2 {
+                    assert!(
+                        (g[k] - gq[k]).abs() <= 1e-14 * scale,
+                        "{text}: grad at {x:?}"
+                    );
+                }
+                let (ff, gf) = fixed(&x);
+                assert_eq!((ff.to_bits(), gf), (fq.to_bits(), gq), "{text}: fixed");
+            }
+        }
+        // The paper's circle gives the tree's bits.
+        let tape = compile("radius^2 - x^2 - y^2");
+        for x in points() {
+            let (f, g) = (tape.root)(&x, &SLOTS);
+            assert_eq!(tape.eval(&x, &SLOTS), (f, Vector::<2>::from(g)));
+        }
+    }
+
+    #[test]
+    fn other_expressions_keep_the_tree() {
+        for text in [
+            "x^3 - y",
+            "x*y*x - 1",
+            "sqrt(x^2 + y^2) - radius",
+            "1/x + y",
+            "x^radius",
+            "sin(x) + y^2",
+            "min(x, y)",
+            "(x^2)^2",
+        ] {
+            let tape = compile(text);
+            assert!(!tape.quadric, "{text} is no quadric");
+            for x in points().take(20) {
+                let (f, g) = (tape.root)(&x, &SLOTS);
+                let (fe, ge) = tape.eval(&x, &SLOTS);
+                assert_eq!(f.to_bits(), fe.to_bits(), "{text}");
+                assert_eq!(g.map(f64::to_bits), [ge[0].to_bits(), ge[1].to_bits()]);
+            }
+        }
     }
 }
