@@ -14,6 +14,37 @@ pub fn weight(r: f64, re: f64) -> f64 {
     }
 }
 
+/// `out[k] = w(sqrt(r2[k]))` for the squared distances `r2` (`out` as long): in AVX2 where
+/// the CPU has it, 4 lanes of the same operations (square roots and divisions are exact:
+/// the same bits as one at a time), about twice the 2 lanes of the portable build.
+#[inline]
+pub fn weights_of_squared(r2: &[f64], out: &mut [f64], re: f64) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2.
+        unsafe { weights_avx2(r2, out, re) };
+        return;
+    }
+    weights_portable(r2, out, re);
+}
+
+/// [`weights_of_squared`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU supports AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn weights_avx2(r2: &[f64], out: &mut [f64], re: f64) {
+    weights_portable(r2, out, re);
+}
+
+#[inline(always)]
+fn weights_portable(r2: &[f64], out: &mut [f64], re: f64) {
+    for (w, &r2) in out.iter_mut().zip(r2) {
+        *w = weight(r2.sqrt(), re);
+    }
+}
+
 /// Constants of the initial lattice: `n0` (particle number density of an interior
 /// particle) and `lambda = sum r^2 w / sum w` (Laplacian model coefficient).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -64,6 +95,24 @@ pub fn lattice_constants<const D: usize>(l: f64, re: f64) -> LatticeConstants {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn weights_of_squared_give_the_weights_bits() {
+        let re = 0.031;
+        // Squared distances from near 0 to beyond `re^2`, at 37 lengths (the AVX2 path's
+        // 4 lanes and a remainder), and `re^2` itself.
+        let mut r2: Vec<f64> = (1..37)
+            .map(|k| (re * 1.1 * k as f64 / 36.0).powi(2))
+            .collect();
+        r2.push(re * re);
+        let mut out = vec![f64::NAN; r2.len()];
+        weights_of_squared(&r2, &mut out, re);
+        for (&d2, &w) in r2.iter().zip(&out) {
+            assert_eq!(w.to_bits(), weight(d2.sqrt(), re).to_bits(), "r2 = {d2}");
+        }
+        assert_eq!(out[36], 0.0);
+        assert!(out[0] > 30.0 && out[35] == 0.0);
+    }
 
     #[test]
     fn weight_is_zero_beyond_re_and_decreasing() {

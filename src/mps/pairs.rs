@@ -10,7 +10,7 @@
 //! loop over the candidates that skips the zero weights.
 
 use crate::geometry::Vector;
-use crate::kernel::weight;
+use crate::kernel::weights_of_squared;
 use crate::neighbors::NeighborList;
 use rayon::prelude::*;
 
@@ -79,11 +79,8 @@ impl NearPairs {
                     dr[k] = r2;
                     k += usize::from(r2 < re2);
                 }
-                // A separate loop without the compaction, which the compiler vectorizes
-                // (square roots and divisions are exact either way).
-                for (w, &r2) in wr[..k].iter_mut().zip(&dr[..k]) {
-                    *w = weight(r2.sqrt(), re);
-                }
+                // A separate loop without the compaction, vectorized.
+                weights_of_squared(&dr[..k], &mut wr[..k], re);
                 *len = k as u32;
             });
     }
@@ -110,7 +107,7 @@ impl NearPairs {
 /// Call `f(j, w(|x_j - x_i|))`, in order, for the candidates `j` of `near` within `re`
 /// (up to a few ulps more; the others have `w = 0`). A block of candidates at a time: a
 /// branch-free compaction of those within reach, then their weights in a loop of their
-/// own, which the compiler vectorizes (square roots and divisions are exact either way).
+/// own, vectorized ([`weights_of_squared`]).
 #[inline]
 pub(crate) fn for_each_near<const D: usize>(
     near: &[u32],
@@ -133,9 +130,7 @@ pub(crate) fn for_each_near<const D: usize>(
             r2[k] = d2;
             k += usize::from(d2 < reach2);
         }
-        for (w, &r2) in w[..k].iter_mut().zip(&r2[..k]) {
-            *w = weight(r2.sqrt(), re);
-        }
+        weights_of_squared(&r2[..k], &mut w[..k], re);
         for (&j, &w) in index[..k].iter().zip(&w[..k]) {
             f(j as usize, w);
         }
