@@ -1137,9 +1137,10 @@ fn wall_speed_of(speed: &[f64], i: usize) -> f64 {
 /// lower bound, [`Simulation::wall_distances_changed`]).
 pub type DistanceNormal<const D: usize> = (f64, Vector<D>);
 
-/// The wall samples of the particles at `pos` with the wall-weight model `model`; `known[i]`, when given, is particle `i`'s
-/// signed distance and normal to `wall` (a zero normal: a lower bound of the distance, or
-/// no normal there), taken instead of evaluating the wall: the same samples.
+/// The wall samples of the particles at `pos` with the wall-weight model `model`;
+/// `known[i]`, when given, is particle `i`'s signed distance and normal to `wall` (a zero
+/// normal: a lower bound of the distance, or no normal there), taken instead of
+/// evaluating the wall: the same samples.
 fn fill_wall_samples<const D: usize, F: ImplicitField<D>, M: WallWeightModel<D>>(
     model: &M,
     wall: &F,
