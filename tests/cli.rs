@@ -216,6 +216,12 @@ fn malformed_case_files_get_clear_errors() {
         "curved",
     );
     expect_error(
+        "collision_beyond_re",
+        "\nre = 3.1\n",
+        "\nre = 3.1\ncollision = { distance = 3.2 }\n",
+        "numerics.collision.distance",
+    );
+    expect_error(
         "refresh_momentum_one",
         "[wall.correction]\n",
         "[wall.correction]\nrefresh_momentum = 1.0\n",

@@ -202,10 +202,11 @@ fn sum_block(
                 w.acc[c as usize] += v;
             }
         }
-        for &c in &w.list[..len] {
-            out.col.push(c);
-            out.val.push(std::mem::take(&mut w.acc[c as usize]));
-        }
+        // (Extending from slices reserves once per row, not once per entry.)
+        let (list, acc) = (&w.list[..len], &mut w.acc);
+        out.col.extend_from_slice(list);
+        out.val
+            .extend(list.iter().map(|&c| std::mem::take(&mut acc[c as usize])));
         out.ptr.push(out.col.len());
     }
 }

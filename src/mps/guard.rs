@@ -100,25 +100,51 @@ pub fn fastest<const D: usize>(velocity: &[Vector<D>]) -> Option<usize> {
 
 /// What a rolled-back step starts from again: the fields a step changes, in buffers kept
 /// from step to step (`clone_from` reuses their allocations).
+///
+/// The wall samples are not copied: a step overwrites every one of them once it has
+/// moved the particles, so the step-start samples are swapped into `wall_samples` just
+/// before that ([`Backup::keep_samples`]) and swapped back on a retry
+/// ([`Backup::restore_samples`]).
 #[derive(Clone, Debug, Default)]
 pub struct Backup<const D: usize> {
     pub particles: Particles<D>,
     pub wall_samples: Vec<WallSample<D>>,
     pub wall_speed: Vec<f64>,
+    /// The step-start samples are still the live ones (not yet swapped in here).
+    samples_live: bool,
 }
 
 impl<const D: usize> Backup<D> {
-    pub fn save(
-        &mut self,
-        particles: &Particles<D>,
-        wall_samples: &[WallSample<D>],
-        wall_speed: &[f64],
-    ) {
+    /// Save the step's start: a copy of `particles` and `wall_speed`; the wall samples are
+    /// kept by [`Backup::keep_samples`] when the step first replaces them.
+    pub fn save(&mut self, particles: &Particles<D>, wall_speed: &[f64]) {
         self.particles.clone_from(particles);
-        self.wall_samples.clear();
-        self.wall_samples.extend_from_slice(wall_samples);
         self.wall_speed.clear();
         self.wall_speed.extend_from_slice(wall_speed);
+        self.samples_live = true;
+    }
+
+    /// Before the live samples `live` are overwritten (each entry, at its full length):
+    /// the first time after [`Backup::save`], they become the backup's and `live` gets the
+    /// backup's old buffer to write into.
+    pub fn keep_samples(&mut self, live: &mut Vec<WallSample<D>>) {
+        if std::mem::take(&mut self.samples_live) {
+            std::mem::swap(live, &mut self.wall_samples);
+        }
+    }
+
+    /// The step-start samples into `live` again (a retry), and saved as by
+    /// [`Backup::save`]; a no-op when the step did not replace them.
+    pub fn restore_samples(&mut self, live: &mut Vec<WallSample<D>>) {
+        if !self.samples_live {
+            std::mem::swap(live, &mut self.wall_samples);
+            self.samples_live = true;
+        }
+    }
+
+    /// The step ended: the live samples are no longer the step's start.
+    pub fn done(&mut self) {
+        self.samples_live = false;
     }
 }
 

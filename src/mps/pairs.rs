@@ -1,7 +1,8 @@
 //! Neighbour pairs within `re` at the current positions, with their weights, computed once
-//! per step at `x*` and shared by the number density, the PPE assembly and the pressure
-//! gradient (which previously each recomputed the distances and weights of all the
-//! candidates of the neighbour list).
+//! per step at `x*` and shared by the collision, the number density, the PPE assembly and
+//! the pressure gradient (which previously each recomputed the distances and weights of all
+//! the candidates of the neighbour list). The collision moves a few particles: only the rows
+//! of those and of their candidates are recomputed after it ([`NearPairs::update_rows`]).
 //!
 //! Rows are stored in the slots of the neighbour list's CSR (row `i` starts at
 //! `start[i]` and holds `len[i] <= candidates` entries), so no prefix sum is needed and
@@ -54,10 +55,6 @@ impl NearPairs {
         self.index.resize(total, 0);
         self.weight.resize(total, 0.0);
         self.dist2.resize(total, 0.0);
-        // Slightly above `re^2`, so that the set also holds every pair with
-        // `w(sqrt(r2)) > 0` (the density and PPE test) and not only the pairs with
-        // `r2 < re^2` (the gradient test, which its users re-apply).
-        let re2 = re * re * (1.0 + 8.0 * f64::EPSILON);
         let idx_rows = split_rows(&mut self.index, &self.start);
         let w_rows = split_rows(&mut self.weight, &self.start);
         let d_rows = split_rows(&mut self.dist2, &self.start);
@@ -68,21 +65,38 @@ impl NearPairs {
             .zip(self.len.par_iter_mut())
             .enumerate()
             .for_each(|(i, (((ir, wr), dr), len))| {
-                let xi = pos[i];
-                // Branch-free compaction (about a quarter of the candidates are beyond
-                // `re`, unpredictably): every candidate is written at `k`, which only
-                // advances for the pairs kept (`k <= ` the candidate's slot).
-                let mut k = 0;
-                for &j in nl.of(i) {
-                    let r2 = (pos[j as usize] - xi).norm_squared();
-                    ir[k] = j;
-                    dr[k] = r2;
-                    k += usize::from(r2 < re2);
-                }
-                // A separate loop without the compaction, vectorized.
-                weights_of_squared(&dr[..k], &mut wr[..k], re);
-                *len = k as u32;
+                *len = fill_row(nl.of(i), pos, &pos[i], re, ir, wr, dr);
             });
+    }
+
+    /// Recompute the rows `rows` (ascending, distinct) from the candidates of `nl` at
+    /// positions `pos`, after [`NearPairs::update`] with the same list: the rows of the
+    /// particles a collision moved and of their candidates. The other rows keep their
+    /// pairs, which are those of `pos` as long as neither the particle nor any of its
+    /// candidates moved.
+    pub fn update_rows<const D: usize>(
+        &mut self,
+        nl: &NeighborList,
+        pos: &[Vector<D>],
+        re: f64,
+        rows: &[u32],
+    ) {
+        if nl.start.len() != pos.len() + 1 || self.len.len() != pos.len() {
+            return;
+        }
+        for &i in rows {
+            let i = i as usize;
+            let (s, e) = (self.start[i], self.start[i + 1]);
+            self.len[i] = fill_row(
+                nl.of(i),
+                pos,
+                &pos[i],
+                re,
+                &mut self.index[s..e],
+                &mut self.weight[s..e],
+                &mut self.dist2[s..e],
+            );
+        }
     }
 
     /// Neighbours of `i` within `re` and their weights (possibly 0 exactly at `re` after
@@ -104,6 +118,37 @@ impl NearPairs {
     }
 }
 
+/// The pairs of `xi` among its candidates `near` into `ir`, `wr`, `dr` (at least as long
+/// as `near`); returns their number.
+#[inline]
+fn fill_row<const D: usize>(
+    near: &[u32],
+    pos: &[Vector<D>],
+    xi: &Vector<D>,
+    re: f64,
+    ir: &mut [u32],
+    wr: &mut [f64],
+    dr: &mut [f64],
+) -> u32 {
+    // Slightly above `re^2`, so that the set also holds every pair with `w(sqrt(r2)) > 0`
+    // (the density and PPE test) and not only the pairs with `r2 < re^2` (the gradient
+    // test, which its users re-apply).
+    let re2 = re * re * (1.0 + 8.0 * f64::EPSILON);
+    // Branch-free compaction (about a quarter of the candidates are beyond `re`,
+    // unpredictably): every candidate is written at `k`, which only advances for the pairs
+    // kept (`k <= ` the candidate's slot).
+    let mut k = 0;
+    for &j in near {
+        let r2 = (pos[j as usize] - xi).norm_squared();
+        ir[k] = j;
+        dr[k] = r2;
+        k += usize::from(r2 < re2);
+    }
+    // A separate loop without the compaction, vectorized.
+    weights_of_squared(&dr[..k], &mut wr[..k], re);
+    k as u32
+}
+
 /// Call `f(j, w(|x_j - x_i|))`, in order, for the candidates `j` of `near` within `re`
 /// (up to a few ulps more; the others have `w = 0`). A block of candidates at a time: a
 /// branch-free compaction of those within reach, then their weights in a loop of their
@@ -117,20 +162,11 @@ pub(crate) fn for_each_near<const D: usize>(
     mut f: impl FnMut(usize, f64),
 ) {
     const BLOCK: usize = 32;
-    // Beyond this squared distance, `sqrt(r2) >= re` and `w = 0` for certain.
-    let reach2 = re * re * (1.0 + 8.0 * f64::EPSILON);
     let mut index = [0u32; BLOCK];
     let mut r2 = [0.0; BLOCK];
     let mut w = [0.0; BLOCK];
     for block in near.chunks(BLOCK) {
-        let mut k = 0;
-        for &j in block {
-            let d2 = (pos[j as usize] - xi).norm_squared();
-            index[k] = j;
-            r2[k] = d2;
-            k += usize::from(d2 < reach2);
-        }
-        weights_of_squared(&r2[..k], &mut w[..k], re);
+        let k = fill_row(block, pos, xi, re, &mut index, &mut w, &mut r2) as usize;
         for (&j, &w) in index[..k].iter().zip(&w[..k]) {
             f(j as usize, w);
         }

@@ -125,10 +125,15 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     wall_cache: WallCache<D>,
     neighbors: NeighborList,
     neighbor_reference: Vec<Vector<D>>,
-    /// Pairs within `re` at `x*` with their weights (density, PPE, gradient).
+    /// Pairs within `re` at `x*` with their weights (collision, density, PPE, gradient).
     pairs: NearPairs,
+    /// Rows of `pairs` to recompute after the collision moved particles, and a flag per
+    /// particle (all `false` between uses).
+    pair_rows: Vec<u32>,
+    pair_row_marked: Vec<bool>,
     skin: f64,
     matrix: CsrMatrix,
+    assembly: Assembly,
     rhs: Vec<f64>,
     unknowns: Vec<f64>,
     row_of: Vec<usize>,
@@ -167,6 +172,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let mut sim = Self::with_workspace(settings, wall, correction.map(Arc::new), particles);
         sim.ensure_neighbors();
         sim.update_wall_samples();
+        sim.update_pairs();
         sim.update_number_density();
         sim
     }
@@ -210,7 +216,10 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             neighbors: NeighborList::new(),
             neighbor_reference: Vec::new(),
             pairs: NearPairs::default(),
+            pair_rows: Vec::new(),
+            pair_row_marked: Vec::new(),
             matrix: CsrMatrix::new(0),
+            assembly: Assembly::default(),
             rhs: Vec::new(),
             unknowns: Vec::new(),
             row_of: vec![NO_ROW; n],
@@ -501,8 +510,9 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         }
     }
 
-    /// Rebuild the neighbour list when any particle moved more than half the skin.
-    fn ensure_neighbors(&mut self) {
+    /// Rebuild the neighbour list when any particle moved more than half the skin; returns
+    /// whether it did.
+    fn ensure_neighbors(&mut self) -> bool {
         let half = 0.5 * self.skin;
         let stale = self.neighbor_reference.len() != self.particles.len()
             || self
@@ -518,6 +528,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             self.timers.time("neighbors", || nl.build(pos, radius));
             self.neighbor_reference.clone_from(&self.particles.position);
         }
+        stale
     }
 
     /// How far from the wall its terms reach [m]: the kernel's `re`, or the wall collision
@@ -542,6 +553,8 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// distance and normal to the wall at its position ([`fill_wall_samples`]).
     fn update_wall_samples_from(&mut self, known: Option<&[DistanceNormal<D>]>) {
         let known = known.filter(|k| k.len() == self.particles.len());
+        // (Every sample is written below: the step-start ones are kept for a retry.)
+        self.backup.keep_samples(&mut self.wall_samples);
         if self.wall_cache.len() != self.particles.len() {
             self.reset_wall_cache();
         }
@@ -576,32 +589,70 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         });
     }
 
+    /// The pairs within `re` at the current positions (timed with the number density, their
+    /// first user before the collision used them).
+    fn update_pairs(&mut self) {
+        let (nl, pos, re) = (&self.neighbors, &self.particles.position, self.settings.re);
+        let pairs = &mut self.pairs;
+        self.timers.time("density", || pairs.update(nl, pos, re));
+    }
+
+    /// After the collision moved the particles `pair_rows`: the pairs of their rows and of
+    /// their candidates' rows (the neighbour list is symmetric) at the new positions; every
+    /// other row kept its particle and its candidates in place. All rows when many moved.
+    fn update_moved_pairs(&mut self) {
+        let n = self.particles.len();
+        if self.pair_rows.is_empty() {
+            return;
+        }
+        if 8 * self.pair_rows.len() > n {
+            self.update_pairs();
+            return;
+        }
+        let nl = &self.neighbors;
+        let marked = &mut self.pair_row_marked;
+        marked.resize(n, false);
+        let moved = self.pair_rows.len();
+        for k in 0..moved {
+            let j = self.pair_rows[k] as usize;
+            for &i in std::iter::once(&(j as u32)).chain(nl.of(j)) {
+                if !std::mem::replace(&mut marked[i as usize], true) {
+                    self.pair_rows.push(i);
+                }
+            }
+        }
+        let rows = &mut self.pair_rows;
+        rows.drain(..moved);
+        for &i in rows.iter() {
+            marked[i as usize] = false;
+        }
+        let (pos, re) = (&self.particles.position, self.settings.re);
+        let pairs = &mut self.pairs;
+        self.timers
+            .time("density", || pairs.update_rows(nl, pos, re, rows));
+        rows.clear();
+    }
+
     /// Number density `n*_i` with the wall part, and the free-surface flags of the chosen
     /// detection (see [`FreeSurface`]).
     fn update_number_density(&mut self) {
-        let re = self.settings.re;
         let l = self.settings.spacing;
-        let nl = &self.neighbors;
         let ws = &self.wall_samples;
         let n0 = self.constants.n0;
         let beta_n0 = self.settings.surface_threshold * n0;
         let method = self.settings.free_surface;
         let p = &mut self.particles;
         let pos = &p.position;
-        let pairs = &mut self.pairs;
+        let pairs = &self.pairs;
         let (nd, surf) = (&mut p.number_density, &mut p.surface);
-        self.timers.time("density", || {
-            pairs.update(nl, pos, re);
-            let pairs = &*pairs;
-            match method {
-                FreeSurface::NumberDensity => {
-                    let model = NumberDensity::new(beta_n0);
-                    fill_number_density(&model, pairs, pos, ws, nd, surf)
-                }
-                FreeSurface::Distribution { alpha } => {
-                    let model = Distribution::new(beta_n0, n0, alpha, l);
-                    fill_number_density(&model, pairs, pos, ws, nd, surf)
-                }
+        self.timers.time("density", || match method {
+            FreeSurface::NumberDensity => {
+                let model = NumberDensity::new(beta_n0);
+                fill_number_density(&model, pairs, pos, ws, nd, surf)
+            }
+            FreeSurface::Distribution { alpha } => {
+                let model = Distribution::new(beta_n0, n0, alpha, l);
+                fill_number_density(&model, pairs, pos, ws, nd, surf)
             }
         });
     }
@@ -625,8 +676,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
     /// [`Simulation::advance`] under the step guard (`super::guard`): an attempt that
     /// fails is rolled back and retried with half the `dt`, down to `guard.min_dt`.
     fn advance_guarded(&mut self, guard: Guard) -> Result<StepStats, StepError> {
-        self.backup
-            .save(&self.particles, &self.wall_samples, &self.wall_speed);
+        self.backup.save(&self.particles, &self.wall_speed);
         let (step, time) = (self.step, self.time);
         let mut retries = 0;
         loop {
@@ -642,6 +692,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                     limit,
                 },
                 Ok(mut st) => {
+                    self.backup.done();
                     st.retries = retries;
                     self.last.retries = retries;
                     return Ok(st);
@@ -657,9 +708,9 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             let speed = self.particles.velocity.get(k).map_or(0.0, |v| v.norm());
             // Back to the step's start (the neighbour list and the wall cache check their
             // own validity against the positions).
+            self.backup.restore_samples(&mut self.wall_samples);
             let b = &self.backup;
             self.particles.clone_from(&b.particles);
-            self.wall_samples.clone_from(&b.wall_samples);
             self.wall_speed.clone_from(&b.wall_speed);
             (self.step, self.time) = (step, time);
             let half = 0.5 * dt;
@@ -692,16 +743,22 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let g = self.gravity();
         self.ensure_neighbors();
         self.predict(g);
-        if self.settings.effects.collision {
-            self.ensure_neighbors();
-            self.collide();
-        }
         self.ensure_neighbors();
+        self.update_pairs();
+        if self.settings.effects.collision {
+            self.collide();
+            if self.ensure_neighbors() {
+                self.update_pairs();
+            } else {
+                self.update_moved_pairs();
+            }
+        }
         self.update_wall_samples();
         let reinserted = self.reinsert();
         if reinserted > 0 {
             self.ensure_neighbors();
             self.update_wall_samples();
+            self.update_pairs();
         }
         self.update_number_density();
         let info = self.solve_pressure(g)?;
@@ -836,7 +893,7 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let (wall, est) = (&self.wall, s.distance);
         let tol = 1e-6 * l;
         let (pos, vel) = (&self.particles.position, &self.particles.velocity);
-        let nl = &self.neighbors;
+        let pairs = &self.pairs;
         let speed = &self.wall_speed;
         let dv = &mut self.scratch;
         if self.wall_cache.len() != pos.len() {
@@ -846,9 +903,13 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         }
         let cache = &mut self.wall_cache;
         self.timers.time("collision", || {
-            fill_collision(&model, wall, est, tol, nl, pos, vel, speed, cache, dv)
+            fill_collision(&model, wall, est, tol, pairs, pos, vel, speed, cache, dv)
         });
         let dv = &self.scratch;
+        // The particles it moves (`dv = 0` leaves `x` as it is).
+        self.pair_rows.clear();
+        self.pair_rows
+            .extend((0..dv.len() as u32).filter(|&i| dv[i as usize] != Vector::<D>::zeros()));
         let p = &mut self.particles;
         p.velocity
             .par_iter_mut()
@@ -891,9 +952,10 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let particle_of_row = &self.particle_of_row;
         let wall_lap = s.wall_laplacian;
         let (matrix, rhs, unknowns) = (&mut self.matrix, &mut self.rhs, &mut self.unknowns);
+        let assembly = &mut self.assembly;
         let pressure = &self.particles.pressure;
         self.timers.time("ppe_assemble", || {
-            assemble_matrix(matrix, pairs, row_of, particle_of_row, a, comp);
+            assemble_matrix(matrix, assembly, pairs, row_of, particle_of_row, a, comp);
             rhs.clear();
             unknowns.clear();
             for i in 0..n {
@@ -1231,7 +1293,7 @@ fn fill_collision<const D: usize, F: ImplicitField<D>, C: CollisionModel<D>>(
     wall: &F,
     est: DistanceEstimate,
     tol: f64,
-    nl: &NeighborList,
+    pairs: &NearPairs,
     pos: &[Vector<D>],
     vel: &[Vector<D>],
     speed: &[f64],
@@ -1244,7 +1306,8 @@ fn fill_collision<const D: usize, F: ImplicitField<D>, C: CollisionModel<D>>(
         .enumerate()
         .for_each(|(i, (out, mut c))| {
             let (xi, vi) = (pos[i], vel[i]);
-            let mut d = model.particle_part(i, pos, vel, nl.of(i));
+            let (near, _, dist2) = pairs.with_dist2(i);
+            let mut d = model.particle_part(i, pos, vel, near, dist2);
             let vn = vi + d;
             // Certainly at least `wcd` away: no wall collision.
             if !c.certainly_beyond(&xi, wcd) {
@@ -1300,12 +1363,28 @@ fn min_within(p0: f64, near: &[u32], dist2: &[f64], re2: f64, p: &[f64]) -> f64 
     lower(lower(m[0], m[1]), lower(m[2], m[3]))
 }
 
+/// Scratch of [`assemble_matrix`]: each row's off-diagonal entries in a slot as long as its
+/// pair list, the number of them left of the diagonal, and the diagonal.
+#[derive(Clone, Debug, Default)]
+struct Assembly {
+    ptr: Vec<usize>,
+    col: Vec<usize>,
+    val: Vec<f64>,
+    lower: Vec<u32>,
+    diag: Vec<f64>,
+}
+
 /// The PPE matrix rows in parallel: row `r` (particle `i`) holds `-a w_ij` for the
 /// neighbours `j` within `re` that are unknowns and the diagonal `comp + sum_j a w_ij` over
 /// all neighbours within `re`, in ascending column order (the neighbour rows are sorted and
-/// the row numbering is monotone, so the diagonal is inserted in place without a sort).
+/// the row numbering is monotone, so the diagonal goes after the columns below `r`).
+///
+/// One pass over the pairs, without branches per pair, writes each row's entries into
+/// `work` (a slot per row as long as its pairs, so the rows need no count first); the rows
+/// are then copied into place.
 fn assemble_matrix(
     matrix: &mut CsrMatrix,
+    work: &mut Assembly,
     pairs: &NearPairs,
     row_of: &[usize],
     particle_of_row: &[u32],
@@ -1313,21 +1392,47 @@ fn assemble_matrix(
     comp: f64,
 ) {
     let rows = particle_of_row.len();
+    work.ptr.clear();
+    work.ptr.push(0);
+    let mut total = 0;
+    work.ptr.extend(particle_of_row.iter().map(|&i| {
+        total += pairs.of(i as usize).0.len();
+        total
+    }));
+    work.col.resize(total, 0);
+    work.val.resize(total, 0.0);
+    work.lower.resize(rows, 0);
+    work.diag.resize(rows, 0.0);
     matrix.n = rows;
     matrix.row_ptr.clear();
     matrix.row_ptr.resize(rows + 1, 0);
-    matrix.row_ptr[1..]
-        .par_iter_mut()
+    let col_rows = split_rows(&mut work.col, &work.ptr);
+    let val_rows = split_rows(&mut work.val, &work.ptr);
+    col_rows
+        .into_par_iter()
+        .zip(val_rows)
+        .zip(work.lower.par_iter_mut())
+        .zip(work.diag.par_iter_mut())
+        .zip(matrix.row_ptr[1..].par_iter_mut())
         .zip(particle_of_row)
-        .for_each(|(c, &i)| {
-            let (near, weights) = pairs.of(i as usize);
-            let mut k = 1;
+        .for_each(|(((((cols, vals), lower), diag), count), &i)| {
+            let i = i as usize;
+            let ri = row_of[i];
+            let (near, weights) = pairs.of(i);
+            // (`w >= 0`: adding the `+0` of a pair at `re` leaves the sum's bits as they
+            // are.)
+            let mut d = comp;
+            let (mut k, mut below) = (0, 0u32);
             for (&j, &w) in near.iter().zip(weights) {
-                if w > 0.0 && row_of[j as usize] != NO_ROW {
-                    k += 1;
-                }
+                d += a * w;
+                let rj = row_of[j as usize];
+                let keep = w > 0.0 && rj != NO_ROW;
+                cols[k] = rj;
+                vals[k] = -a * w;
+                k += usize::from(keep);
+                below += u32::from(keep & (rj < ri));
             }
-            *c = k;
+            (*lower, *diag, *count) = (below, d, k + 1);
         });
     for r in 0..rows {
         matrix.row_ptr[r + 1] += matrix.row_ptr[r];
@@ -1337,37 +1442,19 @@ fn assemble_matrix(
     matrix.val.resize(nnz, 0.0);
     let col_rows = split_rows(&mut matrix.col, &matrix.row_ptr);
     let val_rows = split_rows(&mut matrix.val, &matrix.row_ptr);
+    let work = &*work;
     col_rows
         .into_par_iter()
         .zip(val_rows)
-        .zip(particle_of_row)
-        .for_each(|((cols, vals), &i)| {
-            let i = i as usize;
-            let ri = row_of[i];
-            let (near, weights) = pairs.of(i);
-            let mut diag = comp;
-            let mut k = 0;
-            let mut dpos = usize::MAX;
-            for (&j, &w) in near.iter().zip(weights) {
-                if w > 0.0 {
-                    diag += a * w;
-                    let rj = row_of[j as usize];
-                    if rj != NO_ROW {
-                        if dpos == usize::MAX && rj > ri {
-                            dpos = k;
-                            k += 1;
-                        }
-                        cols[k] = rj;
-                        vals[k] = -a * w;
-                        k += 1;
-                    }
-                }
-            }
-            if dpos == usize::MAX {
-                dpos = k;
-            }
-            cols[dpos] = ri;
-            vals[dpos] = diag;
+        .enumerate()
+        .for_each(|(r, (cols, vals))| {
+            let (s, lo, off) = (work.ptr[r], work.lower[r] as usize, cols.len() - 1);
+            cols[..lo].copy_from_slice(&work.col[s..s + lo]);
+            vals[..lo].copy_from_slice(&work.val[s..s + lo]);
+            cols[lo] = r;
+            vals[lo] = work.diag[r];
+            cols[lo + 1..].copy_from_slice(&work.col[s + lo..s + off]);
+            vals[lo + 1..].copy_from_slice(&work.val[s + lo..s + off]);
         });
 }
 
@@ -1465,5 +1552,79 @@ impl<const D: usize> Simulation<D, crate::geometry::Wall<D>> {
         };
         sim.ensure_neighbors();
         Ok(sim)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Scene;
+
+    /// The pairs after the collision moved a few particles (only the rows near them
+    /// recomputed) are those of a full recomputation at the new positions, bit for bit.
+    #[test]
+    fn pairs_after_a_collision_are_those_of_the_new_positions() {
+        let text = r#"
+dimension = 2
+effects = ["collision"]
+[physics]
+density = 1000.0
+viscosity = 1e-6
+[fluid]
+regions = [{ type = "box", center = [0.0, 0.0], half_extents = [0.2, 0.2] }]
+[numerics]
+spacing = 0.01
+re = 3.1
+dt = 0.001
+steps = 1
+[wall]
+model = "flat"
+[wall.shape]
+type = "sphere"
+center = [0.0, 0.0]
+radius = 100.0
+"#;
+        let setup = Scene::parse(text, "pairs", "pairs", &[])
+            .unwrap()
+            .build::<2>()
+            .unwrap();
+        let mut sim = Simulation::new(setup.settings, setup.wall, None, setup.particles);
+        let n = sim.particles.len();
+        // Three pairs of particles far apart, each pair closer than the collision distance
+        // and approaching.
+        for (k, &i) in [n / 5, n / 2, 4 * n / 5].iter().enumerate() {
+            let xi = sim.particles.position[i];
+            let j = (0..n)
+                .filter(|&j| j != i)
+                .min_by(|&a, &b| {
+                    let da = (sim.particles.position[a] - xi).norm();
+                    let db = (sim.particles.position[b] - xi).norm();
+                    da.total_cmp(&db)
+                })
+                .unwrap();
+            let xj = sim.particles.position[j];
+            sim.particles.position[j] = xi + (xj - xi) * 0.3;
+            sim.particles.velocity[i] = (xj - xi) * (10.0 + k as f64);
+        }
+        sim.ensure_neighbors();
+        sim.update_pairs();
+        sim.collide();
+        let moved = sim.pair_rows.len();
+        assert!(
+            moved >= 6 && 8 * moved <= n,
+            "{moved} of {n} particles moved"
+        );
+        assert!(!sim.ensure_neighbors(), "the list was rebuilt");
+        sim.update_moved_pairs();
+        let partial = sim.pairs.clone();
+        sim.update_pairs();
+        for i in 0..n {
+            let (a, b) = (partial.with_dist2(i), sim.pairs.with_dist2(i));
+            assert_eq!(a.0, b.0, "row {i}");
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(a.1), bits(b.1), "weights of row {i}");
+            assert_eq!(bits(a.2), bits(b.2), "distances of row {i}");
+        }
+        assert!(sim.pair_row_marked.iter().all(|&m| !m));
     }
 }

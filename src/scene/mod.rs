@@ -180,6 +180,16 @@ impl Scene {
         }
         let col = &c.numerics.collision;
         positive("numerics.collision.distance", col.distance)?;
+        // The collision reads the pairs within `re` (`crate::mps::pairs`).
+        if col.distance >= c.numerics.re {
+            return Err(self.error_at(
+                "numerics.collision.distance",
+                format!(
+                    "must be below numerics.re = {} (in l), got {}",
+                    c.numerics.re, col.distance
+                ),
+            ));
+        }
         positive("numerics.collision.wall_distance", col.wall_distance)?;
         if !(0.0..=1.0).contains(&col.restitution) {
             return Err(self.error_at("numerics.collision.restitution", "must lie in [0, 1]"));

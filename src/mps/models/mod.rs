@@ -99,14 +99,17 @@ pub trait CollisionModel<const D: usize>: Sync {
     /// step evaluates the wall distance only for particles that may be that close.
     fn wall_reach(&self) -> f64;
 
-    /// The particle-particle part of the velocity change of particle `i`, with its
-    /// neighbour candidates `near`.
+    /// The particle-particle part of the velocity change of particle `i`, with its pairs
+    /// within `re` (`near`, in ascending order, and their squared distances `dist2`, as
+    /// [`crate::mps::pairs::NearPairs::with_dist2`] gives them): the collision distance is
+    /// below `re`.
     fn particle_part(
         &self,
         i: usize,
         pos: &[Vector<D>],
         vel: &[Vector<D>],
         near: &[u32],
+        dist2: &[f64],
     ) -> Vector<D>;
 
     /// The velocity change `dv` (the particle part) with the wall part added, for a particle

@@ -45,15 +45,16 @@ impl<const D: usize> CollisionModel<D> for Pairwise {
         pos: &[Vector<D>],
         vel: &[Vector<D>],
         near: &[u32],
+        dist2: &[f64],
     ) -> Vector<D> {
         let (cd, e) = (self.distance, self.restitution);
         let (xi, vi) = (pos[i], vel[i]);
         let mut d = Vector::<D>::zeros();
-        for &j in near {
-            let j = j as usize;
-            let r = pos[j] - xi;
-            let dist2 = r.norm_squared();
+        // `dist2` is `(x_j - x_i).norm_squared()`, as `r` below gives it.
+        for (&j, &dist2) in near.iter().zip(dist2) {
             if dist2 < cd * cd && dist2 > 0.0 {
+                let j = j as usize;
+                let r = pos[j] - xi;
                 let dist = dist2.sqrt();
                 let approach = (vi - vel[j]).dot(&r) / dist;
                 if approach > 0.0 {
