@@ -616,13 +616,14 @@ impl DenseCholesky {
         let n = m.n;
         self.n = n;
         self.pivot_fixes = 0;
-        self.l.clear();
+        // Only the envelope is read and written, so only it is cleared.
         self.l.resize(n * n, 0.0);
         self.first.clear();
         for i in 0..n {
             let lower = &m.col[m.ptr[i]..=m.dpos[i]];
-            self.first
-                .push(lower.iter().fold(i, |f, &c| f.min(c as usize)));
+            let first = lower.iter().fold(i, |f, &c| f.min(c as usize));
+            self.first.push(first);
+            self.l[i * n + first..=i * n + i].fill(0.0);
             for k in m.ptr[i]..=m.dpos[i] {
                 self.l[i * n + m.col[k] as usize] = m.val[k];
             }

@@ -31,7 +31,7 @@
 
 use super::amg::{galerkin_cols, greedy, greedy_rows, members_of, NONE};
 use super::amg::{DenseCholesky, GalerkinWork, LevelMat, Rows};
-use super::csr::{row_dot, CHUNK};
+use super::csr::{rows_dot, CHUNK};
 
 /// Tuning of [`Deflation`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -192,18 +192,28 @@ fn sum_block(
             w.list.resize(bound, 0);
         }
         let (mut len, g32) = (0usize, g as u32);
+        let (marker, acc, list) = (&mut w.marker[..ncols], &mut w.acc[..ncols], &mut w.list);
         for &l in members {
             let (s, e) = (a.ptr[l as usize], a.ptr[l as usize + 1]);
-            for (&c, &v) in a.col[s..e].iter().zip(&a.val[s..e]) {
-                let new = w.marker[c as usize] != g32;
-                w.marker[c as usize] = g32;
-                w.list[len] = c;
-                len += new as usize;
-                w.acc[c as usize] += v;
+            let (cs, vs) = (&a.col[s..e], &a.val[s..e]);
+            assert!(cs.iter().all(|&c| (c as usize) < ncols));
+            for (&c, &v) in cs.iter().zip(vs) {
+                let c = c as usize;
+                // SAFETY: `c < ncols`, the length of `marker` and `acc` (asserted above);
+                // `len` counts distinct columns among at most `bound` entries, the length
+                // of `list`, and is below the entries seen so far.
+                unsafe {
+                    let m = marker.get_unchecked_mut(c);
+                    let new = *m != g32;
+                    *m = g32;
+                    *list.get_unchecked_mut(len) = c as u32;
+                    len += new as usize;
+                    *acc.get_unchecked_mut(c) += v;
+                }
             }
         }
         // (Extending from slices reserves once per row, not once per entry.)
-        let (list, acc) = (&w.list[..len], &mut w.acc);
+        let list = &w.list[..len];
         out.col.extend_from_slice(list);
         out.val
             .extend(list.iter().map(|&c| std::mem::take(&mut acc[c as usize])));
@@ -221,6 +231,8 @@ pub struct Deflation {
     m: usize,
     /// `(A Z)^T` by rows.
     azt: AggRows,
+    /// Rows of `A` (the columns of `azt`, every one below it: checked at the setup).
+    n: usize,
     /// `E = Z^T A Z`, factored.
     coarse: DenseCholesky,
     /// The coarse matrix of the last pass (`E` at the end).
@@ -329,6 +341,10 @@ impl Deflation {
         self.c.resize(m, 0.0);
         self.y.clear();
         self.y.resize(m, 0.0);
+        if !self.azt.col.iter().all(|&c| (c as usize) < n) {
+            return false;
+        }
+        self.n = n;
         self.m = m;
         true
     }
@@ -370,16 +386,13 @@ impl Deflation {
                 *pi = zi + beta * *pi - mu;
             }
         }
-        #[inline(always)]
-        fn restrict(azt: &AggRows, z: &[f64], g0: usize, c: &mut [f64]) {
-            for (k, cg) in c.iter_mut().enumerate() {
-                let (cs, vs) = azt.row(g0 + k);
-                *cg = row_dot(cs, vs, z);
-            }
-        }
         let Self {
             agg, c, y, azt, m, ..
         } = self;
+        let below = z.len() == self.n;
+        let restrict = |z: &[f64], g0: usize, c: &mut [f64]| {
+            rows_dot((&azt.ptr, &azt.col, &azt.val), g0, z, c, below);
+        };
         if *m == 0 {
             for (pi, &zi) in p.iter_mut().zip(z) {
                 *pi = zi + beta * *pi;
@@ -389,9 +402,9 @@ impl Deflation {
         if parallel {
             c.par_chunks_mut(SUM_BLOCK)
                 .enumerate()
-                .for_each(|(b, cc)| restrict(azt, z, b * SUM_BLOCK, cc));
+                .for_each(|(b, cc)| restrict(z, b * SUM_BLOCK, cc));
         } else {
-            restrict(azt, z, 0, c);
+            restrict(z, 0, c);
         }
         self.coarse.solve(c, y);
         if parallel {

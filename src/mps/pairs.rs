@@ -137,11 +137,16 @@ fn fill_row<const D: usize>(
     // Branch-free compaction (about a quarter of the candidates are beyond `re`,
     // unpredictably): every candidate is written at `k`, which only advances for the pairs
     // kept (`k <= ` the candidate's slot).
+    let (ir, dr) = (&mut ir[..near.len()], &mut dr[..near.len()]);
     let mut k = 0;
-    for &j in near {
+    for (t, &j) in near.iter().enumerate() {
         let r2 = (pos[j as usize] - xi).norm_squared();
-        ir[k] = j;
-        dr[k] = r2;
+        debug_assert!(k <= t);
+        // SAFETY: `k <= t < near.len()`, the length of `ir` and `dr`.
+        unsafe {
+            *ir.get_unchecked_mut(k) = j;
+            *dr.get_unchecked_mut(k) = r2;
+        }
         k += usize::from(r2 < re2);
     }
     // A separate loop without the compaction, vectorized.
