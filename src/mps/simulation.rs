@@ -133,7 +133,6 @@ pub struct Simulation<const D: usize, F: ImplicitField<D>> {
     pair_row_marked: Vec<bool>,
     skin: f64,
     matrix: CsrMatrix,
-    assembly: Assembly,
     rhs: Vec<f64>,
     unknowns: Vec<f64>,
     row_of: Vec<usize>,
@@ -219,7 +218,6 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
             pair_rows: Vec::new(),
             pair_row_marked: Vec::new(),
             matrix: CsrMatrix::new(0),
-            assembly: Assembly::default(),
             rhs: Vec::new(),
             unknowns: Vec::new(),
             row_of: vec![NO_ROW; n],
@@ -952,10 +950,9 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
         let particle_of_row = &self.particle_of_row;
         let wall_lap = s.wall_laplacian;
         let (matrix, rhs, unknowns) = (&mut self.matrix, &mut self.rhs, &mut self.unknowns);
-        let assembly = &mut self.assembly;
         let pressure = &self.particles.pressure;
         self.timers.time("ppe_assemble", || {
-            assemble_matrix(matrix, assembly, pairs, row_of, particle_of_row, a, comp);
+            assemble_matrix(matrix, pairs, row_of, particle_of_row, a, comp);
             rhs.clear();
             unknowns.clear();
             for i in 0..n {
@@ -1363,28 +1360,12 @@ fn min_within(p0: f64, near: &[u32], dist2: &[f64], re2: f64, p: &[f64]) -> f64 
     lower(lower(m[0], m[1]), lower(m[2], m[3]))
 }
 
-/// Scratch of [`assemble_matrix`]: each row's off-diagonal entries in a slot as long as its
-/// pair list, the number of them left of the diagonal, and the diagonal.
-#[derive(Clone, Debug, Default)]
-struct Assembly {
-    ptr: Vec<usize>,
-    col: Vec<usize>,
-    val: Vec<f64>,
-    lower: Vec<u32>,
-    diag: Vec<f64>,
-}
-
 /// The PPE matrix rows in parallel: row `r` (particle `i`) holds `-a w_ij` for the
 /// neighbours `j` within `re` that are unknowns and the diagonal `comp + sum_j a w_ij` over
 /// all neighbours within `re`, in ascending column order (the neighbour rows are sorted and
-/// the row numbering is monotone, so the diagonal goes after the columns below `r`).
-///
-/// One pass over the pairs, without branches per pair, writes each row's entries into
-/// `work` (a slot per row as long as its pairs, so the rows need no count first); the rows
-/// are then copied into place.
+/// the row numbering is monotone, so the diagonal is inserted in place without a sort).
 fn assemble_matrix(
     matrix: &mut CsrMatrix,
-    work: &mut Assembly,
     pairs: &NearPairs,
     row_of: &[usize],
     particle_of_row: &[u32],
@@ -1392,47 +1373,21 @@ fn assemble_matrix(
     comp: f64,
 ) {
     let rows = particle_of_row.len();
-    work.ptr.clear();
-    work.ptr.push(0);
-    let mut total = 0;
-    work.ptr.extend(particle_of_row.iter().map(|&i| {
-        total += pairs.of(i as usize).0.len();
-        total
-    }));
-    work.col.resize(total, 0);
-    work.val.resize(total, 0.0);
-    work.lower.resize(rows, 0);
-    work.diag.resize(rows, 0.0);
     matrix.n = rows;
     matrix.row_ptr.clear();
     matrix.row_ptr.resize(rows + 1, 0);
-    let col_rows = split_rows(&mut work.col, &work.ptr);
-    let val_rows = split_rows(&mut work.val, &work.ptr);
-    col_rows
-        .into_par_iter()
-        .zip(val_rows)
-        .zip(work.lower.par_iter_mut())
-        .zip(work.diag.par_iter_mut())
-        .zip(matrix.row_ptr[1..].par_iter_mut())
+    matrix.row_ptr[1..]
+        .par_iter_mut()
         .zip(particle_of_row)
-        .for_each(|(((((cols, vals), lower), diag), count), &i)| {
-            let i = i as usize;
-            let ri = row_of[i];
-            let (near, weights) = pairs.of(i);
-            // (`w >= 0`: adding the `+0` of a pair at `re` leaves the sum's bits as they
-            // are.)
-            let mut d = comp;
-            let (mut k, mut below) = (0, 0u32);
+        .for_each(|(c, &i)| {
+            let (near, weights) = pairs.of(i as usize);
+            let mut k = 1;
             for (&j, &w) in near.iter().zip(weights) {
-                d += a * w;
-                let rj = row_of[j as usize];
-                let keep = w > 0.0 && rj != NO_ROW;
-                cols[k] = rj;
-                vals[k] = -a * w;
-                k += usize::from(keep);
-                below += u32::from(keep & (rj < ri));
+                if w > 0.0 && row_of[j as usize] != NO_ROW {
+                    k += 1;
+                }
             }
-            (*lower, *diag, *count) = (below, d, k + 1);
+            *c = k;
         });
     for r in 0..rows {
         matrix.row_ptr[r + 1] += matrix.row_ptr[r];
@@ -1442,19 +1397,37 @@ fn assemble_matrix(
     matrix.val.resize(nnz, 0.0);
     let col_rows = split_rows(&mut matrix.col, &matrix.row_ptr);
     let val_rows = split_rows(&mut matrix.val, &matrix.row_ptr);
-    let work = &*work;
     col_rows
         .into_par_iter()
         .zip(val_rows)
-        .enumerate()
-        .for_each(|(r, (cols, vals))| {
-            let (s, lo, off) = (work.ptr[r], work.lower[r] as usize, cols.len() - 1);
-            cols[..lo].copy_from_slice(&work.col[s..s + lo]);
-            vals[..lo].copy_from_slice(&work.val[s..s + lo]);
-            cols[lo] = r;
-            vals[lo] = work.diag[r];
-            cols[lo + 1..].copy_from_slice(&work.col[s + lo..s + off]);
-            vals[lo + 1..].copy_from_slice(&work.val[s + lo..s + off]);
+        .zip(particle_of_row)
+        .for_each(|((cols, vals), &i)| {
+            let i = i as usize;
+            let ri = row_of[i];
+            let (near, weights) = pairs.of(i);
+            let mut diag = comp;
+            let mut k = 0;
+            let mut dpos = usize::MAX;
+            for (&j, &w) in near.iter().zip(weights) {
+                if w > 0.0 {
+                    diag += a * w;
+                    let rj = row_of[j as usize];
+                    if rj != NO_ROW {
+                        if dpos == usize::MAX && rj > ri {
+                            dpos = k;
+                            k += 1;
+                        }
+                        cols[k] = rj;
+                        vals[k] = -a * w;
+                        k += 1;
+                    }
+                }
+            }
+            if dpos == usize::MAX {
+                dpos = k;
+            }
+            cols[dpos] = ri;
+            vals[dpos] = diag;
         });
 }
 
