@@ -381,36 +381,30 @@ pub(crate) fn row_dot<C: ColIdx>(cols: &[C], vals: &[f64], x: &[f64]) -> f64 {
 /// `y[i - first] = (A x)_i` for rows `first .. first + y.len()`.
 #[inline]
 fn spmv_rows<C: ColIdx>(a: CsrView<'_, C>, first: usize, x: &[f64], y: &mut [f64]) {
-    if let Some(col) = C::as_u32(a.col) {
-        // Every column is below `row_ptr.len() - 1` (`cols_checked`), which is `x.len()`.
-        let below = a.cols_checked && x.len() + 1 == a.row_ptr.len();
-        rows_dot((a.row_ptr, col, a.val), first, x, y, below);
-        return;
-    }
-    let rp = &a.row_ptr[first..first + y.len() + 1];
-    for (i, yi) in y.iter_mut().enumerate() {
-        let (s, e) = (rp[i], rp[i + 1]);
-        *yi = row_dot(&a.col[s..e], &a.val[s..e], x);
-    }
+    // Every column is below `row_ptr.len() - 1` (`cols_checked`), which is `x.len()`.
+    let below = a.cols_checked && x.len() + 1 == a.row_ptr.len();
+    rows_dot((a.row_ptr, a.col, a.val), first, x, y, below);
 }
 
 /// `y[g - first] = sum_k val[k] x[col[k]]` over the rows `first .. first + y.len()` of
 /// `ptr` (each row as [`row_dot`] gives it, bit for bit). `cols_below_x`: the caller has
 /// checked that every column of `col` is below `x.len()`; the AVX2 kernel then runs where
-/// the CPU has it.
-pub(crate) fn rows_dot(
-    (ptr, col, val): (&[usize], &[u32], &[f64]),
+/// the CPU has it and the columns are `u32`.
+pub(crate) fn rows_dot<C: ColIdx>(
+    (ptr, col, val): (&[usize], &[C], &[f64]),
     first: usize,
     x: &[f64],
     y: &mut [f64],
     cols_below_x: bool,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if cols_below_x && std::is_x86_feature_detected!("avx2") {
-        // SAFETY: AVX2 is available, and every column is below `x.len()` (the caller's
-        // check).
-        unsafe { avx2::spmv_rows(ptr, col, val, first, x, y) };
-        return;
+    if let Some(col32) = C::as_u32(col) {
+        if cols_below_x && std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is available, and every column is below `x.len()` (the
+            // caller's check).
+            unsafe { avx2::spmv_rows(ptr, col32, val, first, x, y) };
+            return;
+        }
     }
     let rp = &ptr[first..first + y.len() + 1];
     for (i, yi) in y.iter_mut().enumerate() {

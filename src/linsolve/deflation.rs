@@ -229,10 +229,9 @@ pub struct Deflation {
     agg: Vec<u32>,
     /// Number of aggregates (0: no deflation).
     m: usize,
-    /// `(A Z)^T` by rows.
+    /// `(A Z)^T` by rows (its columns, rows of `A`, are below `agg.len()`: checked at the
+    /// setup).
     azt: AggRows,
-    /// Rows of `A` (the columns of `azt`, every one below it: checked at the setup).
-    n: usize,
     /// `E = Z^T A Z`, factored.
     coarse: DenseCholesky,
     /// The coarse matrix of the last pass (`E` at the end).
@@ -344,7 +343,6 @@ impl Deflation {
         if !self.azt.col.iter().all(|&c| (c as usize) < n) {
             return false;
         }
-        self.n = n;
         self.m = m;
         true
     }
@@ -389,7 +387,7 @@ impl Deflation {
         let Self {
             agg, c, y, azt, m, ..
         } = self;
-        let below = z.len() == self.n;
+        let below = z.len() == agg.len();
         let restrict = |z: &[f64], g0: usize, c: &mut [f64]| {
             rows_dot((&azt.ptr, &azt.col, &azt.val), g0, z, c, below);
         };

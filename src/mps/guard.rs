@@ -141,11 +141,6 @@ impl<const D: usize> Backup<D> {
             self.samples_live = true;
         }
     }
-
-    /// The step ended: the live samples are no longer the step's start.
-    pub fn done(&mut self) {
-        self.samples_live = false;
-    }
 }
 
 /// The time step after an attempt of `dt` passed with particles up to `max_speed` fast:

@@ -69,7 +69,7 @@ impl NearPairs {
             });
     }
 
-    /// Recompute the rows `rows` (ascending, distinct) from the candidates of `nl` at
+    /// Recompute the rows `rows` (distinct) from the candidates of `nl` at
     /// positions `pos`, after [`NearPairs::update`] with the same list: the rows of the
     /// particles a collision moved and of their candidates. The other rows keep their
     /// pairs, which are those of `pos` as long as neither the particle nor any of its

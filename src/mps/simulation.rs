@@ -690,7 +690,6 @@ impl<const D: usize, F: ImplicitField<D>> Simulation<D, F> {
                     limit,
                 },
                 Ok(mut st) => {
-                    self.backup.done();
                     st.retries = retries;
                     self.last.retries = retries;
                     return Ok(st);
